@@ -1,0 +1,1 @@
+//! UvmsZmpController FMU binding (to be written).
