@@ -1,0 +1,501 @@
+//! The stateful controller: one object that the reference simulation, the FMU and the HIL runner
+//! step with measurements and read commands from.
+//!
+//! Each step (`dt`, normally 1 ms): sample the EE reference; evaluate the kinematics at the
+//! commanded configuration (the internal model, closed-loop inverse kinematics: the task error is
+//! taken there, so integration drift is corrected and servo lag does not enter the loop); form the
+//! task velocity `xdot_d + K e`; add the null-space gradient of eq. (15) in RR and pitch-control
+//! modes; resolve with damping and limits; integrate `q_cmd += qd dt`. Outputs refer to the end
+//! of the step, except `ee` and `ee_error`, which come from the measured joints.
+//!
+//! No allocation and no I/O: every type here is fixed-size and `Copy`.
+
+use core::fmt;
+
+use nalgebra::{SMatrix, SVector, Vector2};
+
+use crate::config::{Config, ConfigError, Mode, TrajectorySource};
+use crate::kinematics::{body_to_earth, Chain};
+use crate::performance::IndexParams;
+use crate::pitch_control::PitchController;
+use crate::redundancy::{self, Damping, Flags, JointBounds, Resolution};
+use crate::trajectory::Cubic;
+use crate::zmp::quasi_static_x;
+
+/// Measurements and references, as the FMU's inputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Inputs<const N: usize> {
+    /// Measured joint angles `q_meas_i` [rad].
+    pub q_meas: [f64; N],
+    /// Measured floater pitch, positive nose-up [rad].
+    pub pitch_meas: f64,
+    /// Measured pitch rate [rad/s].
+    pub pitch_rate_meas: f64,
+    /// External EE reference `(ee_x_ref, ee_z_ref)`, body frame [m].
+    pub ee_ref: [f64; 2],
+    /// Pitch setpoint (pitch-control mode) [rad].
+    pub pitch_ref: f64,
+}
+
+impl<const N: usize> Default for Inputs<N> {
+    fn default() -> Self {
+        Inputs {
+            q_meas: [0.0; N],
+            pitch_meas: 0.0,
+            pitch_rate_meas: 0.0,
+            ee_ref: [0.0; 2],
+            pitch_ref: 0.0,
+        }
+    }
+}
+
+/// The name of an input, as the FMU spells it (`q_meas_2`), without allocating.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputName {
+    /// `q_meas_{i+1}`.
+    QMeas(usize),
+    /// `pitch_meas`.
+    PitchMeas,
+    /// `pitch_rate_meas`.
+    PitchRateMeas,
+    /// `ee_x_ref`.
+    EeXRef,
+    /// `ee_z_ref`.
+    EeZRef,
+    /// `pitch_ref`.
+    PitchRef,
+}
+
+impl fmt::Display for InputName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            InputName::QMeas(i) => write!(f, "q_meas_{}", i + 1),
+            InputName::PitchMeas => f.write_str("pitch_meas"),
+            InputName::PitchRateMeas => f.write_str("pitch_rate_meas"),
+            InputName::EeXRef => f.write_str("ee_x_ref"),
+            InputName::EeZRef => f.write_str("ee_z_ref"),
+            InputName::PitchRef => f.write_str("pitch_ref"),
+        }
+    }
+}
+
+/// An input the controller refuses; its state and outputs are left as they were.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("input `{name}` is not finite ({value})")]
+pub struct NonFiniteInput {
+    /// Which input.
+    pub name: InputName,
+    /// Its value.
+    pub value: f64,
+}
+
+impl<const N: usize> Inputs<N> {
+    /// The first non-finite input, if any.
+    pub fn check(&self) -> Result<(), NonFiniteInput> {
+        let bad = |name: InputName, value: f64| {
+            if value.is_finite() {
+                Ok(())
+            } else {
+                Err(NonFiniteInput { name, value })
+            }
+        };
+        for (i, q) in self.q_meas.iter().enumerate() {
+            bad(InputName::QMeas(i), *q)?;
+        }
+        bad(InputName::PitchMeas, self.pitch_meas)?;
+        bad(InputName::PitchRateMeas, self.pitch_rate_meas)?;
+        bad(InputName::EeXRef, self.ee_ref[0])?;
+        bad(InputName::EeZRef, self.ee_ref[1])?;
+        bad(InputName::PitchRef, self.pitch_ref)
+    }
+}
+
+/// Commands and monitoring signals, as the FMU's outputs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outputs<const N: usize> {
+    /// Commanded joint angles `q_cmd_i` [rad].
+    pub q_cmd: [f64; N],
+    /// Commanded joint rates `qd_cmd_i` [rad/s].
+    pub qd_cmd: [f64; N],
+    /// ZMP x from the floater's CG, quasi-static eq. (11), earth frame [m].
+    pub x_zmp: f64,
+    /// The performance index (15) [1].
+    pub xi: f64,
+    /// The ZMP target in force (delta_x, or the pitch law's output) [m].
+    pub delta_x: f64,
+    /// EE position from the measured joints, body frame [m].
+    pub ee: [f64; 2],
+    /// EE reference, body frame [m].
+    pub ee_des: [f64; 2],
+    /// `|ee_des - ee|` over the task coordinates [m].
+    pub ee_error: f64,
+    /// Smallest singular value of the 2 x N position Jacobian at `q_cmd` [m].
+    pub sigma_min: f64,
+    /// [`Flags`] bits.
+    pub status: u32,
+}
+
+impl<const N: usize> Default for Outputs<N> {
+    fn default() -> Self {
+        Outputs {
+            q_cmd: [0.0; N],
+            qd_cmd: [0.0; N],
+            x_zmp: 0.0,
+            xi: 0.0,
+            delta_x: 0.0,
+            ee: [0.0; 2],
+            ee_des: [0.0; 2],
+            ee_error: 0.0,
+            sigma_min: 0.0,
+            status: 0,
+        }
+    }
+}
+
+/// The part of the controller that changes while it runs: enough to restore it exactly.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerState<const N: usize> {
+    /// Time of the last completed step [s].
+    pub time: f64,
+    /// Commanded joint angles [rad].
+    pub q_cmd: [f64; N],
+    /// Pitch-law integrator [rad s].
+    pub pitch_integral: f64,
+    /// Last external reference and the velocity estimated from it.
+    pub external_ref: [f64; 2],
+    /// Velocity feed-forward of the external reference [m/s].
+    pub external_ref_vel: [f64; 2],
+    /// Whether `external_ref` holds a sample yet.
+    pub external_ref_valid: bool,
+    /// The outputs of the last step.
+    pub outputs: Outputs<N>,
+}
+
+/// What one internal step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepResult<const N: usize> {
+    /// Joint rates applied [rad/s].
+    pub qd: SVector<f64, N>,
+    /// EE reference at the end of the step [m].
+    pub ee_des: Vector2<f64>,
+    /// ZMP target in force [m].
+    pub delta: f64,
+    /// What was active.
+    pub flags: Flags,
+}
+
+/// The controller of one N-joint testbed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Controller<const N: usize> {
+    chain: Chain<N>,
+    bounds: JointBounds<N>,
+    damping: Damping,
+    index: IndexParams<N>,
+    mode: Mode,
+    kappa: f64,
+    delta_x: f64,
+    k_task: f64,
+    internal_step: f64,
+    total_mass: f64,
+    source: TrajectorySource,
+    trajectory: Cubic<2>,
+    pitch: PitchController,
+    state: ControllerState<N>,
+}
+
+/// The testbed's three-joint controller.
+pub type TestbedController = Controller<3>;
+
+impl<const N: usize> Controller<N> {
+    /// Validates the config and builds the controller; call [`Controller::initialize`] next.
+    pub fn new(config: &Config) -> Result<Self, ConfigError> {
+        config.validate()?;
+        let chain = Chain::<N>::from_config(config)?;
+        let c = &config.controller;
+        let q_min: [f64; N] = core::array::from_fn(|i| config.links[i].q_min);
+        let q_max: [f64; N] = core::array::from_fn(|i| config.links[i].q_max);
+        let w_limit: [f64; N] = core::array::from_fn(|i| c.w_limit[i]);
+        let t = &config.trajectory;
+        Ok(Controller {
+            chain,
+            bounds: JointBounds {
+                q_min: SVector::from(q_min),
+                q_max: SVector::from(q_max),
+                qd_max: SVector::from_fn(|i, _| config.links[i].qd_max),
+            },
+            damping: Damping {
+                sigma_threshold: c.sigma_threshold,
+                lambda_max: c.lambda_max,
+            },
+            index: IndexParams::new(c.w_zmp, w_limit, &q_min, &q_max),
+            mode: c.mode,
+            kappa: c.kappa,
+            delta_x: c.delta_x,
+            k_task: c.k_task,
+            internal_step: c.internal_step,
+            total_mass: config.floater.mass + chain.arm_mass(),
+            source: t.source,
+            trajectory: Cubic::rest_to_rest(
+                t.start_time,
+                t.start_time + t.duration,
+                Vector2::from(t.start),
+                Vector2::from(t.end),
+            ),
+            pitch: PitchController::new(config.pitch_control),
+            state: ControllerState {
+                time: 0.0,
+                q_cmd: [0.0; N],
+                pitch_integral: 0.0,
+                external_ref: [0.0; 2],
+                external_ref_vel: [0.0; 2],
+                external_ref_valid: false,
+                outputs: Outputs::default(),
+            },
+        })
+    }
+
+    /// The chain the controller was built with.
+    pub fn chain(&self) -> &Chain<N> {
+        &self.chain
+    }
+
+    /// The control law.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Starts at `t0` from the measured joints: `q_cmd = q_meas` (clamped into the limits).
+    pub fn initialize(
+        &mut self,
+        t0: f64,
+        inputs: &Inputs<N>,
+    ) -> Result<&Outputs<N>, NonFiniteInput> {
+        inputs.check()?;
+        self.state.time = t0;
+        for i in 0..N {
+            self.state.q_cmd[i] =
+                inputs.q_meas[i].clamp(self.bounds.q_min[i], self.bounds.q_max[i]);
+        }
+        self.pitch.set_integral(0.0);
+        self.state.external_ref = inputs.ee_ref;
+        self.state.external_ref_vel = [0.0; 2];
+        self.state.external_ref_valid = true;
+        let delta = match self.mode {
+            Mode::PitchControl => self.pitch_target_preview(inputs),
+            _ => self.delta_x,
+        };
+        let step = StepResult {
+            qd: SVector::zeros(),
+            ee_des: self.reference(t0).0,
+            delta,
+            flags: Flags::default(),
+        };
+        self.state.outputs = self.outputs(&step, inputs);
+        Ok(&self.state.outputs)
+    }
+
+    /// Advances by a communication step `h`, in equal internal sub-steps no longer than the
+    /// configured internal step. The inputs are held over the step. On a refused input nothing
+    /// changes but the `INPUT_REFUSED` bit of the status output.
+    pub fn advance(
+        &mut self,
+        t: f64,
+        h: f64,
+        inputs: &Inputs<N>,
+    ) -> Result<&Outputs<N>, NonFiniteInput> {
+        if let Err(e) = inputs.check() {
+            self.state.outputs.status |= Flags::INPUT_REFUSED;
+            return Err(e);
+        }
+        if self.source == TrajectorySource::External {
+            // Velocity feed-forward: backward difference of the reference over the last step.
+            let s = &mut self.state;
+            if s.external_ref_valid && h > 0.0 {
+                s.external_ref_vel = [
+                    (inputs.ee_ref[0] - s.external_ref[0]) / h,
+                    (inputs.ee_ref[1] - s.external_ref[1]) / h,
+                ];
+            }
+            s.external_ref = inputs.ee_ref;
+            s.external_ref_valid = true;
+        }
+        let n = ((h / self.internal_step) - 1e-9).ceil().max(1.0);
+        let dt = h / n;
+        let steps = n as u64;
+        let mut flags = Flags::default();
+        let mut last = None;
+        for k in 0..steps {
+            let r = self.step(t + dt * k as f64, dt, inputs);
+            flags.0 |= r.flags.0;
+            last = Some(r);
+        }
+        if let Some(mut r) = last {
+            // A limit or damping that was active in any sub-step shows in the status.
+            r.flags = flags;
+            self.state.outputs = self.outputs(&r, inputs);
+        }
+        self.state.time = t + h;
+        Ok(&self.state.outputs)
+    }
+
+    /// The desired EE position and velocity at `t` (body frame).
+    fn reference(&self, t: f64) -> (Vector2<f64>, Vector2<f64>) {
+        match self.source {
+            TrajectorySource::Internal => {
+                let s = self.trajectory.sample(t);
+                (s.pos, s.vel)
+            }
+            TrajectorySource::External => (
+                Vector2::from(self.state.external_ref),
+                Vector2::from(self.state.external_ref_vel),
+            ),
+        }
+    }
+
+    fn pitch_target_preview(&self, inputs: &Inputs<N>) -> f64 {
+        let mut p = self.pitch;
+        p.update(
+            inputs.pitch_ref,
+            inputs.pitch_meas,
+            inputs.pitch_rate_meas,
+            0.0,
+            0.0,
+        )
+    }
+
+    /// One internal step from `t` to `t + dt`: the controller's real-time core (benchmarked).
+    /// It updates the commanded configuration but not the outputs, which [`Controller::advance`]
+    /// computes once per communication step. Inputs must have passed [`Inputs::check`].
+    pub fn step(&mut self, t: f64, dt: f64, inputs: &Inputs<N>) -> StepResult<N> {
+        let t1 = t + dt;
+        let q = SVector::from(self.state.q_cmd);
+        let pose = self.chain.forward(&q);
+        let jac = self.chain.ee_jacobian(&pose);
+        // Discrete closed-loop inverse kinematics: the error is taken now, at t, and the
+        // feed-forward is the reference's secant over the step, so that the error decays by
+        // (1 - K dt) per step instead of settling at one step of motion, v dt.
+        let (pos_now, _) = self.reference(t);
+        let (pos_d, vel_ref) = self.reference(t1);
+        let vel_d = match self.source {
+            TrajectorySource::Internal => (pos_d - pos_now) / dt,
+            TrajectorySource::External => vel_ref,
+        };
+        let pitch = inputs.pitch_meas;
+
+        let mut delta = self.delta_x;
+        let gamma = match self.mode {
+            Mode::PseudoInverse => SVector::zeros(),
+            _ => {
+                // eq. (16): gamma = -kappa grad Xi, at the commanded configuration, with the
+                // quasi-static ZMP of eq. (11) in the earth frame (measured pitch).
+                let (moment, dx, dz) = self.chain.mass_moment(&pose);
+                let (s, c) = pitch.sin_cos();
+                let x_zmp = quasi_static_x(self.total_mass, c * moment.x + s * moment.y);
+                let dxzmp = (dx * c + dz * s) / self.total_mass;
+                if self.mode == Mode::PitchControl {
+                    delta = self.pitch.update(
+                        inputs.pitch_ref,
+                        pitch,
+                        inputs.pitch_rate_meas,
+                        x_zmp,
+                        dt,
+                    );
+                }
+                -self.index.gradient(x_zmp, delta, &dxzmp, &q) * self.kappa
+            }
+        };
+
+        let res: Resolution<N> = match self.mode {
+            Mode::PseudoInverse | Mode::RedundancyResolution => {
+                let v = vel_d + (pos_now - pose.ee) * self.k_task;
+                if self.mode == Mode::PseudoInverse {
+                    redundancy::pseudo_inverse(&jac, &v, &q, dt, &self.bounds, &self.damping)
+                } else {
+                    redundancy::resolve(&jac, &v, &gamma, &q, dt, &self.bounds, &self.damping)
+                }
+            }
+            Mode::PitchControl => {
+                // Depth task in the earth frame: the reference's z is the EE depth below the
+                // floater's CG, z_E = -sin(theta) x_b + cos(theta) z_b. The floater's own pitch
+                // rate moves z_E by -theta' x_E; the joints cancel it (feed-forward).
+                let (s, c) = pitch.sin_cos();
+                let ee_earth = body_to_earth(pitch, &pose.ee);
+                let mut j1 = SMatrix::<f64, 1, N>::zeros();
+                for k in 0..N {
+                    j1[(0, k)] = -s * jac[(0, k)] + c * jac[(1, k)];
+                }
+                let v = SVector::<f64, 1>::new(
+                    vel_d.y
+                        + (pos_now.y - ee_earth.y) * self.k_task
+                        + inputs.pitch_rate_meas * ee_earth.x,
+                );
+                redundancy::resolve(&j1, &v, &gamma, &q, dt, &self.bounds, &self.damping)
+            }
+        };
+
+        let mut q_next = q + res.qd * dt;
+        for i in 0..N {
+            q_next[i] = q_next[i].clamp(self.bounds.q_min[i], self.bounds.q_max[i]);
+        }
+        self.state.q_cmd = q_next.into();
+        self.state.time = t1;
+        self.state.pitch_integral = self.pitch.integral();
+        StepResult {
+            qd: res.qd,
+            ee_des: pos_d,
+            delta,
+            flags: res.flags,
+        }
+    }
+
+    /// The outputs at the commanded configuration (with measured pitch and joints).
+    fn outputs(&self, step: &StepResult<N>, inputs: &Inputs<N>) -> Outputs<N> {
+        let q = &SVector::from(self.state.q_cmd);
+        let pos_d = step.ee_des;
+        let delta = step.delta;
+        let pose = self.chain.forward(q);
+        let (moment, _, _) = self.chain.mass_moment(&pose);
+        let x_zmp = quasi_static_x(self.total_mass, body_to_earth(inputs.pitch_meas, &moment).x);
+        let measured = self.chain.forward(&SVector::from(inputs.q_meas)).ee;
+        let (ee_des, ee_error) = match self.mode {
+            Mode::PitchControl => {
+                // The x of the EE is free in this mode: report the commanded one as "desired";
+                // z is the depth in the earth frame.
+                let depth = body_to_earth(inputs.pitch_meas, &measured).y;
+                (Vector2::new(pose.ee.x, pos_d.y), (pos_d.y - depth).abs())
+            }
+            _ => (pos_d, (pos_d - measured).norm()),
+        };
+        let sigma_min = redundancy::smallest_singular_value(&self.chain.ee_jacobian(&pose));
+        Outputs {
+            q_cmd: (*q).into(),
+            qd_cmd: step.qd.into(),
+            x_zmp,
+            xi: self.index.total(x_zmp, delta, q),
+            delta_x: delta,
+            ee: measured.into(),
+            ee_des: ee_des.into(),
+            ee_error,
+            sigma_min,
+            status: step.flags.0,
+        }
+    }
+
+    /// The last outputs.
+    pub fn last_outputs(&self) -> &Outputs<N> {
+        &self.state.outputs
+    }
+
+    /// A copy of the running state.
+    pub fn state(&self) -> ControllerState<N> {
+        let mut s = self.state;
+        s.pitch_integral = self.pitch.integral();
+        s
+    }
+
+    /// Restores a state taken with [`Controller::state`] (from a controller of the same config).
+    pub fn set_state(&mut self, state: &ControllerState<N>) {
+        self.state = *state;
+        self.pitch.set_integral(state.pitch_integral);
+    }
+}

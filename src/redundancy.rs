@@ -1,0 +1,612 @@
+//! Redundancy resolution: the pseudo-inverse (17), the gradient projection method (8), (9), (16),
+//! and what a real controller needs on top of the paper: damped least squares near singular
+//! configurations, and joint position and speed limits that keep the primary task wherever that
+//! is feasible (in the spirit of Flacco et al.'s saturation in the null space).
+//!
+//! Generic over the task size `M` (2 for the EE position, 1 for the depth of pitch control, 3 with
+//! the EE orientation) and the number of joints `N`. Every matrix is fixed-size: no allocation.
+
+use nalgebra::{SMatrix, SVector};
+
+/// Bit flags reported by a resolution step (and, extended, by the controller).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Flags(pub u32);
+
+impl Flags {
+    /// Damped least squares was active (the smallest singular value was below the threshold).
+    pub const DAMPING_ACTIVE: u32 = 1;
+    /// A joint was held at a position limit.
+    pub const JOINT_LIMIT_ACTIVE: u32 = 2;
+    /// A joint was held at its speed limit.
+    pub const VELOCITY_SATURATED: u32 = 4;
+    /// An input was refused (non-finite); set by the controller, never here.
+    pub const INPUT_REFUSED: u32 = 8;
+    /// The primary task could not be kept within the limits: the null-space term was dropped or
+    /// the task velocity scaled down.
+    pub const TASK_INFEASIBLE: u32 = 16;
+
+    /// Is the flag `bit` set?
+    pub fn has(self, bit: u32) -> bool {
+        self.0 & bit != 0
+    }
+
+    fn set(&mut self, bit: u32) {
+        self.0 |= bit;
+    }
+}
+
+/// Joint position and speed limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointBounds<const N: usize> {
+    /// Lower position limits [rad].
+    pub q_min: SVector<f64, N>,
+    /// Upper position limits [rad].
+    pub q_max: SVector<f64, N>,
+    /// Symmetric speed limits [rad/s].
+    pub qd_max: SVector<f64, N>,
+}
+
+/// The damped-least-squares schedule (Nakamura & Hanafusa; Maciejewski & Klein):
+/// `lambda^2 = lambda_max^2 (1 - (sigma_min / sigma_threshold)^2)` below the threshold, else 0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Damping {
+    /// Smallest singular value below which damping starts [task units].
+    pub sigma_threshold: f64,
+    /// Damping at an exact singularity [task units].
+    pub lambda_max: f64,
+}
+
+impl Damping {
+    /// `lambda^2` for a smallest singular value `sigma`.
+    pub fn lambda_squared(&self, sigma: f64) -> f64 {
+        if sigma >= self.sigma_threshold {
+            0.0
+        } else {
+            let r = sigma / self.sigma_threshold;
+            self.lambda_max * self.lambda_max * (1.0 - r * r)
+        }
+    }
+}
+
+/// The outcome of one resolution.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Resolution<const N: usize> {
+    /// Joint rates [rad/s], inside the bounds.
+    pub qd: SVector<f64, N>,
+    /// Smallest singular value of the full Jacobian.
+    pub sigma_min: f64,
+    /// Task scale actually achieved (1 = the whole task velocity).
+    pub task_scale: f64,
+    /// What was active.
+    pub flags: Flags,
+}
+
+/// Smallest singular value of `J` (M <= N): the square root of the smallest eigenvalue of the
+/// symmetric `J J^T`, found with cyclic Jacobi rotations (exact after one rotation for M = 2).
+pub fn smallest_singular_value<const M: usize, const N: usize>(jac: &SMatrix<f64, M, N>) -> f64 {
+    let mut a = jac * jac.transpose();
+    for _sweep in 0..10 {
+        let mut off = 0.0;
+        for p in 0..M {
+            for r in (p + 1)..M {
+                off += a[(p, r)] * a[(p, r)];
+            }
+        }
+        let diag: f64 = (0..M).map(|i| a[(i, i)] * a[(i, i)]).sum();
+        if off <= 1e-30 * diag || off == 0.0 {
+            break;
+        }
+        for p in 0..M {
+            for r in (p + 1)..M {
+                let apr = a[(p, r)];
+                if apr == 0.0 {
+                    continue;
+                }
+                let tau = (a[(r, r)] - a[(p, p)]) / (2.0 * apr);
+                let t = tau.signum() / (tau.abs() + (1.0 + tau * tau).sqrt());
+                let t = if tau == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (1.0 + t * t).sqrt();
+                let s = t * c;
+                // a <- G^T a G on rows/columns p and r.
+                for k in 0..M {
+                    let akp = a[(k, p)];
+                    let akr = a[(k, r)];
+                    a[(k, p)] = c * akp - s * akr;
+                    a[(k, r)] = s * akp + c * akr;
+                }
+                for k in 0..M {
+                    let apk = a[(p, k)];
+                    let ark = a[(r, k)];
+                    a[(p, k)] = c * apk - s * ark;
+                    a[(r, k)] = s * apk + c * ark;
+                }
+            }
+        }
+    }
+    let mut min = f64::INFINITY;
+    for i in 0..M {
+        min = min.min(a[(i, i)]);
+    }
+    if M == 0 {
+        return 0.0;
+    }
+    min.max(0.0).sqrt()
+}
+
+/// Damped pseudo-inverse `J^T (J J^T + lambda^2 I)^-1`, eq. (9) when `lambda = 0`.
+///
+/// Never returns a non-finite matrix for a finite `J`: if `J J^T + lambda^2 I` is not positive
+/// definite (exactly singular with no damping) a tiny regularisation is added.
+pub fn damped_pseudo_inverse<const M: usize, const N: usize>(
+    jac: &SMatrix<f64, M, N>,
+    lambda_squared: f64,
+) -> SMatrix<f64, N, M> {
+    let jt = jac.transpose();
+    let mut a = jac * jt;
+    for i in 0..M {
+        a[(i, i)] += lambda_squared;
+    }
+    let inv = match a.cholesky() {
+        Some(ch) => ch.inverse(),
+        None => {
+            let scale = a.trace().abs().max(1.0);
+            let mut b = a;
+            for i in 0..M {
+                b[(i, i)] += 1e-12 * scale;
+            }
+            match b.cholesky() {
+                Some(ch) => ch.inverse(),
+                None => SMatrix::<f64, M, M>::zeros(),
+            }
+        }
+    };
+    jt * inv
+}
+
+/// Pseudo-inverse solution, eq. (17), with damping and limits: `qd = J# v`.
+pub fn pseudo_inverse<const M: usize, const N: usize>(
+    jac: &SMatrix<f64, M, N>,
+    v: &SVector<f64, M>,
+    q: &SVector<f64, N>,
+    dt: f64,
+    bounds: &JointBounds<N>,
+    damping: &Damping,
+) -> Resolution<N> {
+    resolve(jac, v, &SVector::zeros(), q, dt, bounds, damping)
+}
+
+/// The gradient projection method, eqs. (8), (9), (16): `qd = J# v + (I - J# J) gamma`, with
+/// `gamma = -kappa grad Xi` given by the caller, damped least squares, and the limits.
+///
+/// Limits become rate bounds for this step, `lo <= qd <= hi`, from the speed limits and from
+/// `q_min <= q + qd dt <= q_max`. While a free joint leaves its bounds, the worst one is held at
+/// its bound and the rest re-solve the task around it (its column removed from J, its share of
+/// the task subtracted). If the free joints can no longer carry the task, the task is solved
+/// alone and the null-space term scaled down until it fits; if the task alone does not fit
+/// either, the task velocity is scaled down and `TASK_INFEASIBLE` is reported.
+pub fn resolve<const M: usize, const N: usize>(
+    jac: &SMatrix<f64, M, N>,
+    v: &SVector<f64, M>,
+    gamma: &SVector<f64, N>,
+    q: &SVector<f64, N>,
+    dt: f64,
+    bounds: &JointBounds<N>,
+    damping: &Damping,
+) -> Resolution<N> {
+    let rb = RateBounds::new(q, dt, bounds);
+    let sigma_min = smallest_singular_value(jac);
+    let mut flags = Flags::default();
+    if damping.lambda_squared(sigma_min) > 0.0 {
+        flags.set(Flags::DAMPING_ACTIVE);
+    }
+
+    // Phase 0: the task and the whole null-space term.
+    if let Some(sol) = saturate_in_null_space(jac, v, gamma, &rb, damping) {
+        flags.0 |= sol.flags.0;
+        return Resolution {
+            qd: sol.qd,
+            sigma_min,
+            task_scale: 1.0,
+            flags,
+        };
+    }
+    // Phase 1: the task alone, then as much of the null-space term as fits (projected onto the
+    // joints that are still free, so the task is not disturbed).
+    if let Some(sol) = saturate_in_null_space(jac, v, &SVector::zeros(), &rb, damping) {
+        flags.0 |= sol.flags.0;
+        let n = sol.projector * gamma;
+        let mut alpha: f64 = 1.0;
+        let mut binding = None;
+        for i in 0..N {
+            let room = if n[i] > 0.0 {
+                (rb.hi[i] - sol.qd[i]) / n[i]
+            } else if n[i] < 0.0 {
+                (rb.lo[i] - sol.qd[i]) / n[i]
+            } else {
+                continue;
+            };
+            if room < alpha {
+                alpha = room.max(0.0);
+                binding = Some(i);
+            }
+        }
+        let qd = sol.qd + n * alpha;
+        if let Some(i) = binding {
+            flags.set(rb.flag(i, qd[i]));
+        }
+        return Resolution {
+            qd,
+            sigma_min,
+            task_scale: 1.0,
+            flags,
+        };
+    }
+
+    // Phase 2: scale the task. qd(s) = s * J# v is linear in s; take the largest s in [0, 1] that
+    // keeps every joint within its bounds (bounds that exclude zero are met by clamping).
+    flags.set(Flags::TASK_INFEASIBLE);
+    let pinv = damped_pseudo_inverse(jac, damping.lambda_squared(sigma_min));
+    let full = pinv * v;
+    let mut s: f64 = 1.0;
+    for i in 0..N {
+        if full[i] > 0.0 && rb.hi[i] >= 0.0 {
+            s = s.min(rb.hi[i] / full[i]);
+        } else if full[i] < 0.0 && rb.lo[i] <= 0.0 {
+            s = s.min(rb.lo[i] / full[i]);
+        }
+    }
+    let s = s.clamp(0.0, 1.0);
+    let mut qd = full * s;
+    for i in 0..N {
+        let clamped = qd[i].clamp(rb.lo[i], rb.hi[i]);
+        if full[i] != 0.0 && (clamped == rb.hi[i] || clamped == rb.lo[i]) {
+            flags.set(rb.flag(i, qd[i]));
+        }
+        qd[i] = clamped;
+    }
+    Resolution {
+        qd,
+        sigma_min,
+        task_scale: s,
+        flags,
+    }
+}
+
+/// Rate bounds of one step, and for each side whether it comes from a position limit.
+struct RateBounds<const N: usize> {
+    lo: SVector<f64, N>,
+    hi: SVector<f64, N>,
+    lo_from_position: [bool; N],
+    hi_from_position: [bool; N],
+}
+
+impl<const N: usize> RateBounds<N> {
+    fn new(q: &SVector<f64, N>, dt: f64, b: &JointBounds<N>) -> Self {
+        let mut r = RateBounds {
+            lo: SVector::zeros(),
+            hi: SVector::zeros(),
+            lo_from_position: [false; N],
+            hi_from_position: [false; N],
+        };
+        for i in 0..N {
+            let vmax = b.qd_max[i];
+            let pos_lo = (b.q_min[i] - q[i]) / dt;
+            let pos_hi = (b.q_max[i] - q[i]) / dt;
+            let (mut lo, mut hi) = (-vmax, vmax);
+            if pos_lo > lo {
+                lo = pos_lo;
+                r.lo_from_position[i] = true;
+            }
+            if pos_hi < hi {
+                hi = pos_hi;
+                r.hi_from_position[i] = true;
+            }
+            if lo > hi {
+                // Outside a limit by more than one step at full speed: return at full speed.
+                let back = if q[i] < b.q_min[i] { vmax } else { -vmax };
+                lo = back;
+                hi = back;
+            }
+            r.lo[i] = lo;
+            r.hi[i] = hi;
+        }
+        r
+    }
+
+    /// The flag for holding joint `i` at the bound on the side of `qd`.
+    fn flag(&self, i: usize, qd: f64) -> u32 {
+        let from_position = if qd >= 0.5 * (self.lo[i] + self.hi[i]) {
+            self.hi_from_position[i]
+        } else {
+            self.lo_from_position[i]
+        };
+        if from_position {
+            Flags::JOINT_LIMIT_ACTIVE
+        } else {
+            Flags::VELOCITY_SATURATED
+        }
+    }
+}
+
+/// A solution of the saturation loop.
+struct Saturated<const N: usize> {
+    qd: SVector<f64, N>,
+    /// The null-space projector of the free joints, `W - (J W)# (J W)`.
+    projector: SMatrix<f64, N, N>,
+    flags: Flags,
+}
+
+/// One phase of the saturation loop; `None` when the free joints cannot carry the task.
+fn saturate_in_null_space<const M: usize, const N: usize>(
+    jac: &SMatrix<f64, M, N>,
+    v: &SVector<f64, M>,
+    gamma: &SVector<f64, N>,
+    rb: &RateBounds<N>,
+    damping: &Damping,
+) -> Option<Saturated<N>> {
+    let mut free = [true; N];
+    let mut qd_sat = SVector::<f64, N>::zeros();
+    let mut flags = Flags::default();
+    for _ in 0..=N {
+        let mut jw = *jac;
+        let mut w = SMatrix::<f64, N, N>::zeros();
+        let mut n_free = 0;
+        for i in 0..N {
+            if free[i] {
+                w[(i, i)] = 1.0;
+                n_free += 1;
+            } else {
+                jw.column_mut(i).fill(0.0);
+            }
+        }
+        if n_free < M {
+            return None;
+        }
+        let sigma_w = smallest_singular_value(&jw);
+        let pinv = damped_pseudo_inverse(&jw, damping.lambda_squared(sigma_w));
+        let residual = v - jac * qd_sat;
+        let projector = w - pinv * jw;
+        let qd = qd_sat + pinv * residual + projector * gamma;
+
+        // The free joint that leaves its bounds by the largest margin, relative to its range.
+        let mut worst = None;
+        let mut worst_excess = 0.0;
+        for i in 0..N {
+            if !free[i] {
+                continue;
+            }
+            let span = (rb.hi[i] - rb.lo[i]).abs().max(1e-12);
+            let excess = (qd[i] - rb.hi[i]).max(rb.lo[i] - qd[i]) / span;
+            if excess > 1e-12 && excess > worst_excess {
+                worst_excess = excess;
+                worst = Some(i);
+            }
+        }
+        match worst {
+            None => {
+                return Some(Saturated {
+                    qd,
+                    projector,
+                    flags,
+                })
+            }
+            Some(i) => {
+                free[i] = false;
+                qd_sat[i] = qd[i].clamp(rb.lo[i], rb.hi[i]);
+                flags.set(rb.flag(i, qd[i]));
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+    use crate::kinematics::Chain;
+    use proptest::prelude::*;
+
+    fn chain() -> Chain<3> {
+        Chain::from_config(&Config::default()).unwrap()
+    }
+
+    fn bounds() -> JointBounds<3> {
+        JointBounds {
+            q_min: SVector::from([-1.5, -2.6, -2.6]),
+            q_max: SVector::from([1.5, 2.6, 2.6]),
+            qd_max: SVector::from([1.5, 1.5, 1.5]),
+        }
+    }
+
+    fn damping() -> Damping {
+        Damping {
+            sigma_threshold: 0.04,
+            lambda_max: 0.04,
+        }
+    }
+
+    #[test]
+    fn pseudo_inverse_is_a_right_inverse_away_from_singularities() {
+        let c = chain();
+        let q = SVector::from([-0.6, 1.2, 0.3]);
+        let jac = c.ee_jacobian(&c.forward(&q));
+        let pinv = damped_pseudo_inverse(&jac, 0.0);
+        let id = jac * pinv;
+        assert!((id - SMatrix::<f64, 2, 2>::identity()).norm() < 1e-12);
+        // Moore-Penrose: J# J J# = J#, and J# J symmetric.
+        assert!((pinv * jac * pinv - pinv).norm() < 1e-12);
+        let p = pinv * jac;
+        assert!((p - p.transpose()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn singular_values_match_the_svd() {
+        let c = chain();
+        for q in [[-0.6, 1.2, 0.3], [0.0, 0.0, 0.0], [0.3, -0.2, 2.0]] {
+            let jac = c.ee_jacobian(&c.forward(&SVector::from(q)));
+            let svd = jac.svd(false, false);
+            let expected = svd.singular_values.min();
+            assert!((smallest_singular_value(&jac) - expected).abs() < 1e-10);
+            let jac3 = c.ee_pose_jacobian(&c.forward(&SVector::from(q)));
+            let expected3 = jac3.svd(false, false).singular_values.min();
+            assert!((smallest_singular_value(&jac3) - expected3).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn null_space_term_does_not_move_the_task() {
+        let c = chain();
+        let q = SVector::from([-0.6, 1.2, 0.3]);
+        let jac = c.ee_jacobian(&c.forward(&q));
+        let gamma = SVector::from([0.3, -0.5, 0.2]);
+        let r = resolve(
+            &jac,
+            &SVector::zeros(),
+            &gamma,
+            &q,
+            1e-3,
+            &bounds(),
+            &damping(),
+        );
+        assert!((jac * r.qd).norm() < 1e-12);
+        assert!(r.qd.norm() > 0.01, "the null-space motion must not vanish");
+    }
+
+    #[test]
+    fn a_saturated_joint_is_held_and_the_task_kept() {
+        let c = chain();
+        let q = SVector::from([-0.6, 1.2, 1.5]);
+        let jac = c.ee_jacobian(&c.forward(&q));
+        let mut b = bounds();
+        b.qd_max = SVector::from([0.05, 5.0, 5.0]);
+        let v = SVector::from([0.3, 0.0]);
+        let unconstrained = resolve(&jac, &v, &SVector::zeros(), &q, 1e-3, &bounds(), &damping());
+        assert!(
+            unconstrained.qd[0].abs() > 0.05,
+            "premise: joint 1 wants more than 0.05 rad/s"
+        );
+        let r = resolve(&jac, &v, &SVector::zeros(), &q, 1e-3, &b, &damping());
+        assert!(r.qd[0].abs() <= 0.05 + 1e-12);
+        assert!((jac * r.qd - v).norm() < 1e-9);
+        assert!(r.flags.has(Flags::VELOCITY_SATURATED));
+        assert!(!r.flags.has(Flags::TASK_INFEASIBLE));
+    }
+
+    #[test]
+    fn infeasible_task_is_scaled_and_reported() {
+        let c = chain();
+        let q = SVector::from([-0.6, 1.2, 0.3]);
+        let jac = c.ee_jacobian(&c.forward(&q));
+        let mut b = bounds();
+        b.qd_max = SVector::from([0.01, 0.01, 0.01]);
+        let v = SVector::from([1.0, 1.0]);
+        let r = resolve(&jac, &v, &SVector::zeros(), &q, 1e-3, &b, &damping());
+        assert!(r.flags.has(Flags::TASK_INFEASIBLE));
+        assert!(r.task_scale < 1.0);
+        for i in 0..3 {
+            assert!(r.qd[i].abs() <= 0.01 + 1e-12);
+        }
+    }
+
+    #[test]
+    fn position_limit_is_never_crossed() {
+        let c = chain();
+        let mut q = SVector::from([1.4999, 0.5, 0.3]);
+        let jac = c.ee_jacobian(&c.forward(&q));
+        let gamma = SVector::from([50.0, 0.0, 0.0]);
+        let r = resolve(
+            &jac,
+            &SVector::zeros(),
+            &gamma,
+            &q,
+            1e-3,
+            &bounds(),
+            &damping(),
+        );
+        q += r.qd * 1e-3;
+        assert!(q[0] <= 1.5 + 1e-12);
+        assert!(r.flags.has(Flags::JOINT_LIMIT_ACTIVE));
+    }
+
+    #[test]
+    fn exact_singularity_is_damped_and_finite() {
+        let c = chain();
+        let q = SVector::zeros(); // arm straight down: J loses rank in z
+        let jac = c.ee_jacobian(&c.forward(&q));
+        assert!(smallest_singular_value(&jac) < 1e-9);
+        let r = resolve(
+            &jac,
+            &SVector::from([0.0, -0.5]),
+            &SVector::zeros(),
+            &q,
+            1e-3,
+            &bounds(),
+            &damping(),
+        );
+        assert!(r.qd.iter().all(|x| x.is_finite()));
+        assert!(r.flags.has(Flags::DAMPING_ACTIVE));
+    }
+
+    fn angle() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            -3.2f64..3.2,
+            Just(0.0),
+            Just(std::f64::consts::PI),
+            Just(-std::f64::consts::PI),
+        ]
+    }
+
+    proptest! {
+        /// Never a NaN, never a panic, always inside the bounds: random configurations including
+        /// exact singularities (straight and folded arms), random task and null-space demands,
+        /// undamped and damped settings.
+        #[test]
+        fn resolution_is_always_finite_and_bounded(
+            q in prop::array::uniform3(angle()),
+            v in prop::array::uniform2(-5.0f64..5.0),
+            gamma in prop::array::uniform3(-50.0f64..50.0),
+            lambda_max in prop_oneof![Just(0.0), 0.0f64..0.1],
+            dt in 1e-4f64..0.05,
+        ) {
+            let c = chain();
+            let q = SVector::from(q);
+            let jac = c.ee_jacobian(&c.forward(&q));
+            let d = Damping { sigma_threshold: 0.04, lambda_max };
+            let mut b = bounds();
+            b.q_min = SVector::from([-3.3, -3.3, -3.3]);
+            b.q_max = SVector::from([3.3, 3.3, 3.3]);
+            let r = resolve(&jac, &SVector::from(v), &SVector::from(gamma), &q, dt, &b, &d);
+            prop_assert!(r.sigma_min.is_finite());
+            for i in 0..3 {
+                prop_assert!(r.qd[i].is_finite());
+                prop_assert!(r.qd[i].abs() <= b.qd_max[i] + 1e-9);
+                let next = q[i] + r.qd[i] * dt;
+                prop_assert!(next <= b.q_max[i] + 1e-9 && next >= b.q_min[i] - 1e-9);
+            }
+            // 1-D and 3-D tasks too.
+            let j1 = jac.fixed_rows::<1>(1).into_owned();
+            let r1 = resolve(&j1, &SVector::from([v[1]]), &SVector::from(gamma), &q, dt, &b, &d);
+            prop_assert!(r1.qd.iter().all(|x| x.is_finite()));
+            let j3 = c.ee_pose_jacobian(&c.forward(&q));
+            let r3 = resolve(&j3, &SVector::from([v[0], v[1], 0.1]), &SVector::from(gamma), &q, dt, &b, &d);
+            prop_assert!(r3.qd.iter().all(|x| x.is_finite()));
+        }
+
+        /// Where no limit binds, the task velocity is reproduced exactly (undamped region).
+        #[test]
+        fn task_is_exact_when_nothing_binds(
+            q in prop::array::uniform3(-1.2f64..1.2),
+            v in prop::array::uniform2(-0.05f64..0.05),
+            gamma in prop::array::uniform3(-0.05f64..0.05),
+        ) {
+            let c = chain();
+            let q = SVector::from(q);
+            let jac = c.ee_jacobian(&c.forward(&q));
+            prop_assume!(smallest_singular_value(&jac) > 0.05);
+            let r = resolve(&jac, &SVector::from(v), &SVector::from(gamma), &q, 1e-3, &bounds(), &damping());
+            prop_assume!(r.flags.0 == 0);
+            prop_assert!((jac * r.qd - SVector::from(v)).norm() < 1e-10);
+        }
+    }
+}
