@@ -57,6 +57,24 @@ pub struct Pose<const N: usize> {
     pub ee: Vector2<f64>,
 }
 
+impl<const N: usize> Pose<N> {
+    /// The same pose in the earth frame (origin at the floater's CG) for a floater pitch `pitch`:
+    /// every point rotated by eq. (3)'s `R(theta)`, every absolute angle increased by `pitch`.
+    pub fn in_earth(&self, pitch: f64) -> Pose<N> {
+        let mut out = *self;
+        for i in 0..N {
+            out.phi[i] += pitch;
+            let (s, c) = out.phi[i].sin_cos();
+            out.sin[i] = s;
+            out.cos[i] = c;
+            out.joints[i] = body_to_earth(pitch, &self.joints[i]);
+            out.coms[i] = body_to_earth(pitch, &self.coms[i]);
+        }
+        out.ee = body_to_earth(pitch, &self.ee);
+        out
+    }
+}
+
 /// Rotation of the body frame into the earth frame by the pitch, on `(x, z)` vectors.
 #[inline]
 pub fn body_to_earth(pitch: f64, p: &Vector2<f64>) -> Vector2<f64> {
@@ -427,6 +445,35 @@ mod tests {
             }
             let fd = (pp - 2.0 * p0 + pm) / (h * h);
             prop_assert!((fd - payload.acc).norm() < 1e-4 * (1.0 + payload.acc.norm()));
+        }
+
+        #[test]
+        fn earth_pose_is_the_chain_rotated_with_the_floater(q in angles(), pitch in -1.0f64..1.0) {
+            // Pitching the floater by theta is the same as adding theta to joint 1 and rotating
+            // the mount point: distances from the mount are preserved, and the link directions
+            // follow the absolute angles phi + theta.
+            let c = chain();
+            let q = SVector::from(q);
+            let body = c.forward(&q);
+            let earth = body.in_earth(pitch);
+            let mount = body_to_earth(pitch, &c.mount);
+            prop_assert!((earth.joints[0] - mount).norm() < 1e-12);
+            for i in 0..3 {
+                let next = if i + 1 < 3 { earth.joints[i + 1] } else { earth.ee };
+                let u = Vector2::new(earth.sin[i], earth.cos[i]);
+                prop_assert!((next - earth.joints[i] - u * c.links[i].length).norm() < 1e-12);
+            }
+            prop_assert!(((earth.ee - earth.joints[0]).norm() - (body.ee - body.joints[0]).norm()).abs() < 1e-12);
+        }
+
+        #[test]
+        fn configuration_with_q1_lands_on_the_point(q1 in -1.0f64..1.0, elbow in prop_oneof![Just(1.0), Just(-1.0)]) {
+            let c = chain();
+            let target = Vector2::new(0.0, 0.55);
+            if let Some(q) = c.configuration_with_q1(&target, q1, elbow) {
+                prop_assert!((c.forward(&SVector::from(q)).ee - target).norm() < 1e-12);
+                prop_assert!(q[2] * elbow >= 0.0);
+            }
         }
 
         #[test]

@@ -96,7 +96,8 @@ fn write(path: &PathBuf, text: &str) -> Result<(), String> {
 fn summary_table(runs: &[Run]) -> String {
     let mm = |v: f64| format!("{:.4} mm", v * 1e3);
     let opt_s = |v: Option<f64>| v.map_or("none".to_string(), |t| format!("{t:.3} s"));
-    let lines: [(&str, Box<dyn Fn(&Run) -> String>); 9] = [
+    type Figure<'a> = Box<dyn Fn(&Run) -> String + 'a>;
+    let lines: [(&str, Figure); 9] = [
         (
             "max EE tracking error",
             Box::new(|r| mm(r.summary.max_tracking_error)),

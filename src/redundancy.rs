@@ -82,18 +82,34 @@ pub struct Resolution<const N: usize> {
 }
 
 /// Smallest singular value of `J` (M <= N): the square root of the smallest eigenvalue of the
-/// symmetric `J J^T`, found with cyclic Jacobi rotations (exact after one rotation for M = 2).
+/// symmetric `J J^T`, in closed form for M <= 2 and by cyclic Jacobi rotations above.
 pub fn smallest_singular_value<const M: usize, const N: usize>(jac: &SMatrix<f64, M, N>) -> f64 {
-    let mut a = jac * jac.transpose();
+    let a = jac * jac.transpose();
+    let lambda_min = match M {
+        0 => 0.0,
+        1 => a[(0, 0)],
+        2 => {
+            let mean = 0.5 * (a[(0, 0)] + a[(1, 1)]);
+            let half_diff = 0.5 * (a[(0, 0)] - a[(1, 1)]);
+            mean - half_diff.hypot(a[(0, 1)])
+        }
+        _ => jacobi_smallest_eigenvalue(a),
+    };
+    lambda_min.max(0.0).sqrt()
+}
+
+/// Smallest eigenvalue of a small symmetric matrix by cyclic Jacobi sweeps (at most 10).
+fn jacobi_smallest_eigenvalue<const M: usize>(mut a: SMatrix<f64, M, M>) -> f64 {
     for _sweep in 0..10 {
         let mut off = 0.0;
+        let mut diag = 0.0;
         for p in 0..M {
+            diag += a[(p, p)] * a[(p, p)];
             for r in (p + 1)..M {
                 off += a[(p, r)] * a[(p, r)];
             }
         }
-        let diag: f64 = (0..M).map(|i| a[(i, i)] * a[(i, i)]).sum();
-        if off <= 1e-30 * diag || off == 0.0 {
+        if off <= 1e-30 * diag {
             break;
         }
         for p in 0..M {
@@ -103,34 +119,28 @@ pub fn smallest_singular_value<const M: usize, const N: usize>(jac: &SMatrix<f64
                     continue;
                 }
                 let tau = (a[(r, r)] - a[(p, p)]) / (2.0 * apr);
-                let t = tau.signum() / (tau.abs() + (1.0 + tau * tau).sqrt());
-                let t = if tau == 0.0 { 1.0 } else { t };
+                let t = if tau == 0.0 {
+                    1.0
+                } else {
+                    tau.signum() / (tau.abs() + (1.0 + tau * tau).sqrt())
+                };
                 let c = 1.0 / (1.0 + t * t).sqrt();
                 let s = t * c;
-                // a <- G^T a G on rows/columns p and r.
+                // a <- G^T a G on rows and columns p and r.
                 for k in 0..M {
-                    let akp = a[(k, p)];
-                    let akr = a[(k, r)];
+                    let (akp, akr) = (a[(k, p)], a[(k, r)]);
                     a[(k, p)] = c * akp - s * akr;
                     a[(k, r)] = s * akp + c * akr;
                 }
                 for k in 0..M {
-                    let apk = a[(p, k)];
-                    let ark = a[(r, k)];
+                    let (apk, ark) = (a[(p, k)], a[(r, k)]);
                     a[(p, k)] = c * apk - s * ark;
                     a[(r, k)] = s * apk + c * ark;
                 }
             }
         }
     }
-    let mut min = f64::INFINITY;
-    for i in 0..M {
-        min = min.min(a[(i, i)]);
-    }
-    if M == 0 {
-        return 0.0;
-    }
-    min.max(0.0).sqrt()
+    (0..M).map(|i| a[(i, i)]).fold(f64::INFINITY, f64::min)
 }
 
 /// Damped pseudo-inverse `J^T (J J^T + lambda^2 I)^-1`, eq. (9) when `lambda = 0`.
@@ -146,18 +156,20 @@ pub fn damped_pseudo_inverse<const M: usize, const N: usize>(
     for i in 0..M {
         a[(i, i)] += lambda_squared;
     }
-    let inv = match a.cholesky() {
-        Some(ch) => ch.inverse(),
+    // Closed-form inverses for M <= 3 (nalgebra's try_inverse); a singular or non-finite result
+    // gets a tiny regularisation, then zero (no task motion) as the last resort.
+    let finite = |m: &SMatrix<f64, M, M>| m.iter().all(|x| x.is_finite());
+    let inv = match a.try_inverse().filter(finite) {
+        Some(inv) => inv,
         None => {
             let scale = a.trace().abs().max(1.0);
             let mut b = a;
             for i in 0..M {
                 b[(i, i)] += 1e-12 * scale;
             }
-            match b.cholesky() {
-                Some(ch) => ch.inverse(),
-                None => SMatrix::<f64, M, M>::zeros(),
-            }
+            b.try_inverse()
+                .filter(finite)
+                .unwrap_or_else(SMatrix::<f64, M, M>::zeros)
         }
     };
     jt * inv
@@ -201,7 +213,7 @@ pub fn resolve<const M: usize, const N: usize>(
     }
 
     // Phase 0: the task and the whole null-space term.
-    if let Some(sol) = saturate_in_null_space(jac, v, gamma, &rb, damping) {
+    if let Some(sol) = saturate_in_null_space(jac, v, gamma, &rb, damping, sigma_min) {
         flags.0 |= sol.flags.0;
         return Resolution {
             qd: sol.qd,
@@ -212,7 +224,7 @@ pub fn resolve<const M: usize, const N: usize>(
     }
     // Phase 1: the task alone, then as much of the null-space term as fits (projected onto the
     // joints that are still free, so the task is not disturbed).
-    if let Some(sol) = saturate_in_null_space(jac, v, &SVector::zeros(), &rb, damping) {
+    if let Some(sol) = saturate_in_null_space(jac, v, &SVector::zeros(), &rb, damping, sigma_min) {
         flags.0 |= sol.flags.0;
         let n = sol.projector * gamma;
         let mut alpha: f64 = 1.0;
@@ -343,6 +355,7 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
     gamma: &SVector<f64, N>,
     rb: &RateBounds<N>,
     damping: &Damping,
+    sigma_full: f64,
 ) -> Option<Saturated<N>> {
     let mut free = [true; N];
     let mut qd_sat = SVector::<f64, N>::zeros();
@@ -362,7 +375,11 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
         if n_free < M {
             return None;
         }
-        let sigma_w = smallest_singular_value(&jw);
+        let sigma_w = if n_free == N {
+            sigma_full
+        } else {
+            smallest_singular_value(&jw)
+        };
         let pinv = damped_pseudo_inverse(&jw, damping.lambda_squared(sigma_w));
         let residual = v - jac * qd_sat;
         let projector = w - pinv * jw;

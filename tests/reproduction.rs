@@ -95,3 +95,40 @@ fn a_start_off_the_trajectory_is_refused_naming_the_field() {
     let err = simulation::run(&config, Mode::PseudoInverse).unwrap_err();
     assert!(err.to_string().contains("simulation.q0"), "{err}");
 }
+
+mod zmp_paths_agree {
+    use nalgebra::SVector;
+    use proptest::prelude::*;
+    use uvms_zmp::kinematics::{body_to_earth, Chain};
+    use uvms_zmp::simulation::dynamic_x_zmp;
+    use uvms_zmp::Config;
+
+    proptest! {
+        /// The controller's quasi-static ZMP (mass moments) equals the full eq. (11) of the
+        /// zmp module evaluated on the chain at rest, at any configuration and pitch, with a
+        /// payload: the static x_zmp is the whole system's centre-of-mass x.
+        #[test]
+        fn quasi_static_equals_full_zmp_at_rest(
+            q in prop::array::uniform3(-3.0f64..3.0),
+            pitch in -0.6f64..0.6,
+            payload in 0.0f64..3.0,
+        ) {
+            let mut config = Config::default();
+            config.payload.mass = payload;
+            config.payload.inertia = 0.01;
+            let chain = Chain::<3>::from_config(&config).unwrap();
+            let q = SVector::from(q);
+            let total = config.floater.mass + chain.arm_mass();
+            let (moment, _, _) = chain.mass_moment(&chain.forward(&q));
+            let quasi = body_to_earth(pitch, &moment).x / total;
+            let z = SVector::zeros();
+            let full = dynamic_x_zmp(&chain, config.floater.mass, config.gravity, &q, &z, &z, pitch);
+            prop_assert!((quasi - full).abs() < 1e-12, "{quasi} vs {full}");
+            // And it is the centre of mass of the bodies in the earth frame.
+            let pose = chain.forward(&q).in_earth(pitch);
+            let com_x = (0..3).map(|i| chain.links[i].mass * pose.coms[i].x).sum::<f64>()
+                + payload * pose.ee.x;
+            prop_assert!((com_x / total - quasi).abs() < 1e-12);
+        }
+    }
+}

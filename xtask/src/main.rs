@@ -1,1 +1,33 @@
-fn main() {}
+//! Project tasks: `cargo xtask fmu` builds and packages the FMU, `cargo xtask check-generated`
+//! fails when a checked-in generated file (modelDescription XML, C header) is stale.
+
+mod docs;
+mod generate;
+mod package;
+
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let result = match args.first().map(String::as_str) {
+        Some("fmu") => package::fmu(),
+        Some("generate") => generate::write_all().map(|_| ()),
+        Some("check-generated") => generate::check_all(),
+        _ => {
+            eprintln!(
+                "usage: cargo xtask <task>\n\n\
+                 fmu              build the cdylib (release), regenerate XML and header, write target/fmu/UvmsZmpController.fmu\n\
+                 generate         regenerate modelDescription/UvmsZmpController.xml and fmu/include/UvmsZmpController.h\n\
+                 check-generated  fail if those checked-in files differ from what the code generates"
+            );
+            return ExitCode::from(2);
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("xtask: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,1 +1,489 @@
-//! UvmsZmpController FMU binding (to be written).
+//! The `uvms_zmp` controller as an FMI 2.0 Co-Simulation FMU (`UvmsZmpController`).
+//!
+//! This crate only binds the core controller to the generic layer `fmi2_export`: the variable
+//! table ([`variables`]), the mapping of FMI calls onto [`uvms_zmp::controller::Controller`]
+//! ([`UvmsZmp`]), and the 34 C exports, `include!`d from the layer at the bottom of this file.
+//!
+//! - Parameters are collected in a [`Config`] and applied at fmi2ExitInitializationMode, where
+//!   the config is validated; an invalid value is refused naming the FMI parameter and the config
+//!   field.
+//! - Inputs are checked when they are set: a non-finite value is refused (fmi2Error, logged with
+//!   the variable's name), the last valid value stays, and `controller_status` shows bit 8
+//!   (input refused) until the next step has completed.
+//! - fmi2DoStep calls `Controller::advance`, which cuts a long communication step into internal
+//!   sub-steps of at most `internal_step`. No allocation, no locking, no I/O on that path.
+
+#![allow(non_snake_case)] // the library name must be the modelIdentifier, UvmsZmpController
+pub mod variables;
+
+use std::path::Path;
+
+use fmi2_export::{
+    Category, DefaultExperiment, InstantiateContext, Logger, Model, ModelDescription, ModelResult,
+    StateError, StateReader, StateWriter, StepEnd,
+};
+use uvms_zmp::config::{Config, ConfigError};
+use uvms_zmp::controller::{Inputs, Outputs, TestbedController};
+use uvms_zmp::redundancy::Flags;
+
+use variables::*;
+
+/// The name of the shipped configuration file inside the FMU's `resources/`.
+pub const RESOURCE_CONFIG: &str = "testbed.toml";
+
+/// One controller instance as the FMU sees it.
+#[derive(Clone, Debug)]
+pub struct UvmsZmp {
+    /// Parameters (and the fields not exposed as parameters, from `resources/testbed.toml`).
+    config: Config,
+    /// Built at fmi2ExitInitializationMode from `config`.
+    controller: Option<TestbedController>,
+    inputs: Inputs<3>,
+    /// An input was refused since the last completed step.
+    input_refused: bool,
+    /// `INPUT_REFUSED` carried into the outputs of the step after a refusal.
+    status_extra: u32,
+    /// Status flags of the previous step, to log changes as events.
+    last_flags: u32,
+}
+
+impl UvmsZmp {
+    fn outputs(&self) -> Option<&Outputs<3>> {
+        self.controller.as_ref().map(|c| c.last_outputs())
+    }
+
+    fn status(&self) -> u32 {
+        let base = self.outputs().map_or(0, |o| o.status);
+        base | self.status_extra
+            | if self.input_refused {
+                Flags::INPUT_REFUSED
+            } else {
+                0
+            }
+    }
+
+    /// The input behind a value reference.
+    fn input_mut(&mut self, vr: u32) -> Option<&mut f64> {
+        let i = &mut self.inputs;
+        Some(match vr {
+            0..=2 => &mut i.q_meas[vr as usize],
+            VR_PITCH_MEAS => &mut i.pitch_meas,
+            VR_PITCH_RATE_MEAS => &mut i.pitch_rate_meas,
+            VR_EE_X_REF => &mut i.ee_ref[0],
+            VR_EE_Z_REF => &mut i.ee_ref[1],
+            VR_PITCH_REF => &mut i.pitch_ref,
+            _ => return None,
+        })
+    }
+
+    fn input(&self, vr: u32) -> Option<f64> {
+        let i = &self.inputs;
+        Some(match vr {
+            0..=2 => i.q_meas[vr as usize],
+            VR_PITCH_MEAS => i.pitch_meas,
+            VR_PITCH_RATE_MEAS => i.pitch_rate_meas,
+            VR_EE_X_REF => i.ee_ref[0],
+            VR_EE_Z_REF => i.ee_ref[1],
+            VR_PITCH_REF => i.pitch_ref,
+            _ => return None,
+        })
+    }
+
+    fn param(vr: u32) -> Option<&'static Param> {
+        vr.checked_sub(VR_PARAM_BASE)
+            .and_then(|i| PARAMS.get(i as usize))
+    }
+
+    fn log_flag_changes(&mut self, t: f64, log: &Logger) {
+        let flags = self.status();
+        if flags != self.last_flags && log.enabled(Category::Events) {
+            let names = [
+                (Flags::DAMPING_ACTIVE, "damping"),
+                (Flags::JOINT_LIMIT_ACTIVE, "joint limit"),
+                (Flags::VELOCITY_SATURATED, "velocity saturation"),
+                (Flags::INPUT_REFUSED, "input refused"),
+                (Flags::TASK_INFEASIBLE, "task infeasible"),
+            ];
+            for (bit, name) in names {
+                if (flags ^ self.last_flags) & bit != 0 {
+                    let now = if flags & bit != 0 {
+                        "active"
+                    } else {
+                        "inactive"
+                    };
+                    log.event(format_args!("t = {t}: {name} {now}"));
+                }
+            }
+        }
+        self.last_flags = flags;
+    }
+}
+
+/// A config error in FMI terms: the parameter's name when the field is one.
+fn describe(e: &ConfigError) -> String {
+    match e {
+        ConfigError::Invalid { field, reason } => match param_for_path(field) {
+            Some(p) => format!("parameter '{}' (config field {field}): {reason}", p.name),
+            None => match field.as_str() {
+                "controller.mode" => format!("parameter 'mode': {reason}"),
+                _ => format!("config field {field} (from resources/{RESOURCE_CONFIG}): {reason}"),
+            },
+        },
+        other => other.to_string(),
+    }
+}
+
+/// The configuration an instance starts from.
+///
+/// The FMU's parameters are the one source of truth for everything they cover: they always
+/// start at their modelDescription start values (the core's defaults), whatever the shipped
+/// file says. `resources/testbed.toml` supplies only the fields that are not FMU parameters
+/// (the reference simulation's settings, link centres of mass and inertias, payload inertia);
+/// it equals the core's defaults as shipped (`tests/generated.rs` pins that). A missing file
+/// means the defaults; an unreadable or invalid one is an error naming the file.
+fn load_config(resource_dir: Option<&Path>) -> ModelResult<Config> {
+    let defaults = Config::default();
+    let Some(dir) = resource_dir else {
+        return Ok(defaults);
+    };
+    let path = dir.join(RESOURCE_CONFIG);
+    let mut config = match std::fs::read_to_string(&path) {
+        Ok(text) => Config::from_toml_str(&text)
+            .map_err(|e| format!("{}: {}", path.display(), describe(&e)))?,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(defaults),
+        Err(e) => return Err(format!("{}: {e}", path.display())),
+    };
+    if config.links.len() != defaults.links.len() {
+        return Err(format!(
+            "{}: the FMU's controller has {} joints, the file has {}",
+            path.display(),
+            defaults.links.len(),
+            config.links.len()
+        ));
+    }
+    for p in PARAMS {
+        (p.set)(&mut config, (p.get)(&defaults));
+    }
+    config.controller.mode = defaults.controller.mode;
+    config.trajectory.source = defaults.trajectory.source;
+    Ok(config)
+}
+
+impl Model for UvmsZmp {
+    fn description() -> ModelDescription {
+        let defaults = Config::default();
+        ModelDescription {
+            model_name: "UvmsZmpController",
+            model_identifier: "UvmsZmpController",
+            description: "ZMP-based redundancy resolution for an underwater vehicle-manipulator system (Kang et al. 2017): \
+                          joint commands for a 3-joint planar arm on a pitching floater",
+            author: "uvms-zmp team",
+            version: env!("CARGO_PKG_VERSION"),
+            copyright: "uvms-zmp contributors",
+            license: "MIT OR Apache-2.0",
+            units: units(),
+            variables: variables(&defaults),
+            default_experiment: Some(DefaultExperiment {
+                start_time: 0.0,
+                stop_time: defaults.simulation.t_end,
+                step_size: defaults.controller.internal_step,
+                tolerance: None,
+            }),
+        }
+    }
+
+    fn instantiate(ctx: &InstantiateContext<'_>) -> ModelResult<Self> {
+        let config = load_config(ctx.resource_dir)?;
+        let mut inputs = Inputs::<3>::default();
+        inputs.q_meas.copy_from_slice(&config.simulation.q0);
+        inputs.ee_ref = config.trajectory.start;
+        Ok(UvmsZmp {
+            config,
+            controller: None,
+            inputs,
+            input_refused: false,
+            status_extra: 0,
+            last_flags: 0,
+        })
+    }
+
+    fn exit_initialization_mode(&mut self, start_time: f64, log: &Logger) -> ModelResult {
+        let mut controller = TestbedController::new(&self.config).map_err(|e| describe(&e))?;
+        controller
+            .initialize(start_time, &self.inputs)
+            .map_err(|e| e.to_string())?;
+        self.controller = Some(controller);
+        self.input_refused = false;
+        self.status_extra = 0;
+        self.last_flags = 0;
+        self.log_flag_changes(start_time, log);
+        Ok(())
+    }
+
+    fn do_step(&mut self, t: f64, h: f64, log: &Logger) -> ModelResult<StepEnd> {
+        let Some(controller) = self.controller.as_mut() else {
+            return Err("the controller was not initialized".into());
+        };
+        let backup = *controller;
+        match controller.advance(t, h, &self.inputs) {
+            Ok(out) => {
+                let finite = out.q_cmd.iter().chain(&out.qd_cmd).all(|v| v.is_finite());
+                if !finite {
+                    *controller = backup;
+                    return Err("the controller produced a non-finite command; the last valid state is kept".into());
+                }
+            }
+            Err(e) => {
+                *controller = backup;
+                return Err(e.to_string());
+            }
+        }
+        self.status_extra = if self.input_refused {
+            Flags::INPUT_REFUSED
+        } else {
+            0
+        };
+        self.input_refused = false;
+        self.log_flag_changes(t + h, log);
+        Ok(StepEnd::Continue)
+    }
+
+    fn get_real(&self, vr: u32) -> f64 {
+        if let Some(v) = self.input(vr) {
+            return v;
+        }
+        if let Some(p) = Self::param(vr) {
+            return (p.get)(&self.config);
+        }
+        let Some(o) = self.outputs() else {
+            // Before initialization ends: commands follow the measurements, the rest is zero.
+            return match vr {
+                100..=102 => self.inputs.q_meas[(vr - 100) as usize],
+                _ => 0.0,
+            };
+        };
+        match vr {
+            100..=102 => o.q_cmd[(vr - 100) as usize],
+            103..=105 => o.qd_cmd[(vr - 103) as usize],
+            VR_X_ZMP => o.x_zmp,
+            VR_XI => o.xi,
+            VR_EE_X => o.ee[0],
+            VR_EE_Z => o.ee[1],
+            VR_EE_X_DES => o.ee_des[0],
+            VR_EE_Z_DES => o.ee_des[1],
+            VR_EE_ERROR => o.ee_error,
+            VR_SIGMA_MIN => o.sigma_min,
+            VR_ZMP_TARGET => o.delta_x,
+            _ => f64::NAN,
+        }
+    }
+
+    fn set_real(&mut self, vr: u32, value: f64) -> ModelResult {
+        if !value.is_finite() {
+            if self.input(vr).is_some() {
+                self.input_refused = true;
+            }
+            return Err("not a finite number; the last valid value is kept".into());
+        }
+        if let Some(slot) = self.input_mut(vr) {
+            *slot = value;
+            return Ok(());
+        }
+        match Self::param(vr) {
+            Some(p) => {
+                (p.set)(&mut self.config, value);
+                Ok(())
+            }
+            None => Err("not a settable Real".into()),
+        }
+    }
+
+    fn get_integer(&self, vr: u32) -> i32 {
+        match vr {
+            VR_MODE => self.config.controller.mode.code(),
+            VR_TRAJECTORY_SOURCE => source_code(self.config.trajectory.source),
+            _ => self.status() as i32,
+        }
+    }
+
+    fn set_integer(&mut self, vr: u32, value: i32) -> ModelResult {
+        match vr {
+            VR_MODE => {
+                self.config.controller.mode =
+                    mode_from_code(value).ok_or("mode must be 0 (pseudo-inverse), 1 (redundancy resolution) or 2 (pitch control)")?;
+            }
+            VR_TRAJECTORY_SOURCE => {
+                self.config.trajectory.source = source_from_code(value)
+                    .ok_or("trajectory_source must be 0 (internal) or 1 (external)")?;
+            }
+            _ => return Err("not a settable Integer".into()),
+        }
+        Ok(())
+    }
+
+    const STATE_VERSION: u32 = 1;
+
+    fn save_state(&self, w: &mut StateWriter) {
+        for p in PARAMS {
+            w.put_f64((p.get)(&self.config));
+        }
+        w.put_i32(self.config.controller.mode.code());
+        w.put_i32(source_code(self.config.trajectory.source));
+        let i = &self.inputs;
+        w.put_f64s(&i.q_meas);
+        w.put_f64s(&[
+            i.pitch_meas,
+            i.pitch_rate_meas,
+            i.ee_ref[0],
+            i.ee_ref[1],
+            i.pitch_ref,
+        ]);
+        w.put_bool(self.input_refused);
+        w.put_u32(self.status_extra);
+        w.put_u32(self.last_flags);
+        match &self.controller {
+            None => w.put_bool(false),
+            Some(c) => {
+                w.put_bool(true);
+                let s = c.state();
+                w.put_f64(s.time);
+                w.put_f64s(&s.q_cmd);
+                w.put_f64(s.pitch_integral);
+                w.put_f64s(&s.external_ref);
+                w.put_f64s(&s.external_ref_vel);
+                w.put_bool(s.external_ref_valid);
+                let o = &s.outputs;
+                w.put_f64s(&o.q_cmd);
+                w.put_f64s(&o.qd_cmd);
+                w.put_f64s(&[
+                    o.x_zmp,
+                    o.xi,
+                    o.delta_x,
+                    o.ee[0],
+                    o.ee[1],
+                    o.ee_des[0],
+                    o.ee_des[1],
+                    o.ee_error,
+                    o.sigma_min,
+                ]);
+                w.put_u32(o.status);
+            }
+        }
+    }
+
+    fn load_state(&mut self, r: &mut StateReader<'_>) -> Result<(), StateError> {
+        let invalid = |m: String| StateError::Invalid(m);
+        for p in PARAMS {
+            (p.set)(&mut self.config, r.get_f64()?);
+        }
+        let mode = r.get_i32()?;
+        self.config.controller.mode =
+            mode_from_code(mode).ok_or_else(|| invalid(format!("mode {mode}")))?;
+        let src = r.get_i32()?;
+        self.config.trajectory.source =
+            source_from_code(src).ok_or_else(|| invalid(format!("trajectory source {src}")))?;
+        let i = &mut self.inputs;
+        r.get_f64s(&mut i.q_meas)?;
+        let mut rest = [0.0; 5];
+        r.get_f64s(&mut rest)?;
+        [
+            i.pitch_meas,
+            i.pitch_rate_meas,
+            i.ee_ref[0],
+            i.ee_ref[1],
+            i.pitch_ref,
+        ] = rest;
+        self.input_refused = r.get_bool()?;
+        self.status_extra = r.get_u32()?;
+        self.last_flags = r.get_u32()?;
+        if !r.get_bool()? {
+            self.controller = None;
+            return Ok(());
+        }
+        let mut c = TestbedController::new(&self.config).map_err(|e| invalid(describe(&e)))?;
+        let mut s = c.state();
+        s.time = r.get_f64()?;
+        r.get_f64s(&mut s.q_cmd)?;
+        s.pitch_integral = r.get_f64()?;
+        r.get_f64s(&mut s.external_ref)?;
+        r.get_f64s(&mut s.external_ref_vel)?;
+        s.external_ref_valid = r.get_bool()?;
+        let o = &mut s.outputs;
+        r.get_f64s(&mut o.q_cmd)?;
+        r.get_f64s(&mut o.qd_cmd)?;
+        let mut m = [0.0; 9];
+        r.get_f64s(&mut m)?;
+        [
+            o.x_zmp,
+            o.xi,
+            o.delta_x,
+            o.ee[0],
+            o.ee[1],
+            o.ee_des[0],
+            o.ee_des[1],
+            o.ee_error,
+            o.sigma_min,
+        ] = m;
+        o.status = r.get_u32()?;
+        c.set_state(&s);
+        self.controller = Some(c);
+        Ok(())
+    }
+}
+
+/// The 34 FMI 2.0 CS exports, bound to this model.
+#[allow(non_snake_case)]
+pub mod fmi2_exports {
+    type Model = crate::UvmsZmp;
+    include!("../../fmi2/src/exports.rs");
+}
+
+/// modelDescription.xml of this FMU (used by xtask and the staleness test).
+pub fn model_description_xml() -> String {
+    fmi2_export::xml::model_description_xml(&UvmsZmp::description())
+}
+
+#[cfg(test)]
+mod resource_config_tests {
+    use super::*;
+
+    fn dir_with(text: &str, tag: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("uvms-zmp-res-{}-{tag}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join(RESOURCE_CONFIG), text).unwrap();
+        dir
+    }
+
+    #[test]
+    fn parameters_keep_their_start_values_whatever_the_file_says() {
+        let dir = dir_with(
+            "[controller]\nkappa = 99.0\nmode = \"pseudo_inverse\"\n[simulation]\ndt = 0.002\n",
+            "override",
+        );
+        let config = load_config(Some(&dir)).unwrap();
+        let defaults = Config::default();
+        assert_eq!(config.controller.kappa, defaults.controller.kappa);
+        assert_eq!(config.controller.mode, defaults.controller.mode);
+        // A field that is not an FMU parameter comes from the file.
+        assert_eq!(config.simulation.dt, 0.002);
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn a_bad_file_is_an_error_naming_file_and_field() {
+        let dir = dir_with("[floater]\nmass = -1.0\n", "bad");
+        let err = load_config(Some(&dir)).unwrap_err();
+        assert!(
+            err.contains(RESOURCE_CONFIG) && err.contains("floater"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn a_missing_file_means_the_defaults() {
+        let dir = std::env::temp_dir().join(format!("uvms-zmp-res-{}-none", std::process::id()));
+        assert_eq!(load_config(Some(&dir)).unwrap(), Config::default());
+        assert_eq!(load_config(None).unwrap(), Config::default());
+    }
+}

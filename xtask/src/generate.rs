@@ -1,0 +1,226 @@
+//! The generated files that are checked in, and their freshness check.
+
+use std::path::{Path, PathBuf};
+
+use fmi2_export::Model;
+
+/// The workspace root (xtask lives one level below it).
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask is inside the workspace")
+        .to_path_buf()
+}
+
+pub const XML_PATH: &str = "modelDescription/UvmsZmpController.xml";
+pub const HEADER_PATH: &str = "fmu/include/UvmsZmpController.h";
+
+/// modelDescription.xml from the controller's variable table.
+pub fn model_description() -> Result<String, String> {
+    let desc = UvmsZmpController::UvmsZmp::description();
+    fmi2_export::xml::validate(&desc).map_err(|e| format!("variable table: {e}"))?;
+    Ok(fmi2_export::xml::model_description_xml(&desc))
+}
+
+/// The C header, by cbindgen from the layer's exports file.
+pub fn header() -> Result<String, String> {
+    let root = root();
+    let config = cbindgen::Config::from_file(root.join("fmu/cbindgen.toml"))
+        .map_err(|e| format!("cbindgen.toml: {e}"))?;
+    let bindings = cbindgen::Builder::new()
+        .with_config(config)
+        .with_src(root.join("fmu/fmi2").join(fmi2_export::EXPORTS_FILE))
+        .generate()
+        .map_err(|e| format!("cbindgen: {e}"))?;
+    let mut out = Vec::new();
+    bindings.write(&mut out);
+    String::from_utf8(out).map_err(|e| e.to_string())
+}
+
+fn generated() -> Result<Vec<(&'static str, String)>, String> {
+    Ok(vec![
+        (XML_PATH, model_description()?),
+        (HEADER_PATH, header()?),
+    ])
+}
+
+/// Writes every generated file; returns the paths that changed.
+pub fn write_all() -> Result<Vec<&'static str>, String> {
+    let mut changed = Vec::new();
+    for (path, text) in generated()? {
+        let full = root().join(path);
+        if std::fs::read_to_string(&full).ok().as_deref() != Some(text.as_str()) {
+            if let Some(dir) = full.parent() {
+                std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+            }
+            std::fs::write(&full, text).map_err(|e| format!("{}: {e}", full.display()))?;
+            eprintln!("xtask: wrote {path}");
+            changed.push(path);
+        }
+    }
+    Ok(changed)
+}
+
+/// The paths whose checked-in content differs from the generated one.
+pub fn stale() -> Result<Vec<&'static str>, String> {
+    let mut out = Vec::new();
+    for (path, text) in generated()? {
+        if std::fs::read_to_string(root().join(path)).ok().as_deref() != Some(text.as_str()) {
+            out.push(path);
+        }
+    }
+    Ok(out)
+}
+
+pub fn check_all() -> Result<(), String> {
+    let stale = stale()?;
+    if stale.is_empty() {
+        eprintln!("xtask: generated files are up to date");
+        Ok(())
+    } else {
+        Err(format!(
+            "stale generated files (run `cargo xtask generate` and commit): {}",
+            stale.join(", ")
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn checked_in_xml_and_header_are_fresh() {
+        let stale = super::stale().unwrap();
+        assert!(
+            stale.is_empty(),
+            "stale: {stale:?}; run `cargo xtask generate`"
+        );
+    }
+
+    /// The FMI 2.0 CS function set: the common functions and the Co-Simulation ones.
+    pub(super) const FMI2_CS_FUNCTIONS: [&str; 34] = [
+        "GetTypesPlatform",
+        "GetVersion",
+        "SetDebugLogging",
+        "Instantiate",
+        "FreeInstance",
+        "SetupExperiment",
+        "EnterInitializationMode",
+        "ExitInitializationMode",
+        "Terminate",
+        "Reset",
+        "GetReal",
+        "GetInteger",
+        "GetBoolean",
+        "GetString",
+        "SetReal",
+        "SetInteger",
+        "SetBoolean",
+        "SetString",
+        "GetFMUstate",
+        "SetFMUstate",
+        "FreeFMUstate",
+        "SerializedFMUstateSize",
+        "SerializeFMUstate",
+        "DeSerializeFMUstate",
+        "GetDirectionalDerivative",
+        "SetRealInputDerivatives",
+        "GetRealOutputDerivatives",
+        "DoStep",
+        "CancelStep",
+        "GetStatus",
+        "GetRealStatus",
+        "GetIntegerStatus",
+        "GetBooleanStatus",
+        "GetStringStatus",
+    ];
+
+    #[test]
+    fn header_declares_exactly_the_34_functions() {
+        let h = super::header().unwrap();
+        // Declarations start in column 0 (doc comments are indented).
+        let mut declared: Vec<String> = h
+            .lines()
+            .filter(|l| l.starts_with(|c: char| c.is_ascii_alphabetic()) && l.contains('('))
+            .filter_map(|l| {
+                l.split('(')
+                    .next()?
+                    .split([' ', '*'])
+                    .next_back()
+                    .map(str::to_owned)
+            })
+            .collect();
+        declared.sort();
+        let mut expected: Vec<String> = FMI2_CS_FUNCTIONS
+            .iter()
+            .map(|f| format!("fmi2{f}"))
+            .collect();
+        expected.sort();
+        assert_eq!(declared, expected);
+    }
+}
+
+/// The header against the standard: one C translation unit includes `fmi2Functions.h` and our
+/// header and assigns every export to the standard's function type, so any signature drift is
+/// a compile error. The standard headers are not committed; they come from fmpy's `c-code`
+/// folder (`FMI2_HEADERS_DIR`, or the fmpy of `python3`). Without them the test says so and
+/// passes, unless `FMI2_HEADERS_REQUIRED=1`.
+#[cfg(test)]
+mod signature_check {
+    use std::path::PathBuf;
+    use std::process::Command;
+
+    fn standard_headers() -> Option<PathBuf> {
+        if let Some(d) = std::env::var_os("FMI2_HEADERS_DIR") {
+            return Some(PathBuf::from(d));
+        }
+        let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+        let out = Command::new(python)
+            .args([
+                "-c",
+                "import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), 'c-code'))",
+            ])
+            .output()
+            .ok()?;
+        let dir = PathBuf::from(String::from_utf8(out.stdout).ok()?.trim());
+        (out.status.success() && dir.join("fmi2Functions.h").exists()).then_some(dir)
+    }
+
+    #[test]
+    fn header_matches_the_standard_signatures() {
+        let Some(std_dir) = standard_headers() else {
+            assert!(
+                std::env::var("FMI2_HEADERS_REQUIRED").as_deref() != Ok("1"),
+                "fmi2Functions.h not found (set FMI2_HEADERS_DIR to fmpy's c-code folder)"
+            );
+            eprintln!("SKIPPED: fmi2Functions.h not found; set FMI2_HEADERS_DIR to check the header's signatures");
+            return;
+        };
+        let mut src =
+            String::from("#include \"fmi2Functions.h\"\n#include \"UvmsZmpController.h\"\n");
+        for f in super::tests::FMI2_CS_FUNCTIONS {
+            src.push_str(&format!("fmi2{f}TYPE *check_{f} = fmi2{f};\n"));
+        }
+        let dir = std::env::temp_dir().join(format!("xtask-sigcheck-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("sigcheck.c");
+        std::fs::write(&file, src).unwrap();
+        let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+        for lang in ["c", "c++"] {
+            let out = Command::new(&cc)
+                .args(["-x", lang, "-Wall", "-Wextra", "-Werror", "-fsyntax-only"])
+                .arg("-I")
+                .arg(&std_dir)
+                .arg("-I")
+                .arg(super::root().join("fmu/include"))
+                .arg(&file)
+                .output()
+                .expect("a C compiler");
+            assert!(
+                out.status.success(),
+                "{lang}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,176 @@
+//! `cargo xtask fmu`: build, verify and zip `target/fmu/UvmsZmpController.fmu`.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use zip::write::SimpleFileOptions;
+
+use crate::{docs, generate};
+
+const MODEL: &str = "UvmsZmpController";
+/// The only shared libraries the FMU may need: anything else may be missing on a user's machine.
+/// `ld-linux-x86-64.so.2` is glibc's own loader (Rust's thread-locals call its `__tls_get_addr`);
+/// it ships in the same package as libc.so.6, so it adds no requirement.
+pub const ALLOWED_NEEDED: &[&str] = &[
+    "libc.so.6",
+    "libm.so.6",
+    "libgcc_s.so.1",
+    "ld-linux-x86-64.so.2",
+];
+
+fn target_dir() -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| generate::root().join("target"))
+}
+
+pub fn fmu() -> Result<(), String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo)
+        .current_dir(generate::root())
+        .args(["build", "--release", "-p", "uvms_zmp_fmu", "--lib"])
+        .status()
+        .map_err(|e| format!("running cargo: {e}"))?;
+    if !status.success() {
+        return Err("cargo build of the FMU library failed".into());
+    }
+    let changed = generate::write_all()?;
+    if !changed.is_empty() {
+        eprintln!("xtask: regenerated {} (commit them)", changed.join(", "));
+    }
+    let so = target_dir().join("release").join(format!("lib{MODEL}.so"));
+    check_shared_object(&so)?;
+
+    let out_dir = target_dir().join("fmu");
+    std::fs::create_dir_all(&out_dir).map_err(|e| e.to_string())?;
+    let fmu_path = out_dir.join(format!("{MODEL}.fmu"));
+    let tmp = out_dir.join(format!(".{MODEL}.fmu.tmp"));
+    write_zip(&tmp, &so)?;
+    // Rename so that a parallel reader never sees a half-written archive.
+    std::fs::rename(&tmp, &fmu_path).map_err(|e| e.to_string())?;
+    eprintln!("xtask: wrote {}", fmu_path.display());
+    Ok(())
+}
+
+fn write_zip(path: &Path, so: &Path) -> Result<(), String> {
+    let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut zip = zip::ZipWriter::new(file);
+    let opts = SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+    let mut add = |name: &str, data: &[u8]| -> Result<(), String> {
+        zip.start_file(name, opts).map_err(|e| e.to_string())?;
+        zip.write_all(data).map_err(|e| e.to_string())
+    };
+    add(
+        "modelDescription.xml",
+        generate::model_description()?.as_bytes(),
+    )?;
+    let lib = std::fs::read(so).map_err(|e| format!("{}: {e}", so.display()))?;
+    add(&format!("binaries/linux64/{MODEL}.so"), &lib)?;
+    let config_dir = generate::root().join("config");
+    let mut configs: Vec<PathBuf> = std::fs::read_dir(&config_dir)
+        .map_err(|e| format!("{}: {e}", config_dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    configs.sort();
+    for c in &configs {
+        let name = c.file_name().unwrap().to_string_lossy().into_owned();
+        add(
+            &format!("resources/{name}"),
+            &std::fs::read(c).map_err(|e| e.to_string())?,
+        )?;
+    }
+    add("documentation/index.html", docs::index_html().as_bytes())?;
+    zip.finish().map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+fn tool_output(tool: &str, args: &[&str], so: &Path) -> Result<String, String> {
+    let out = Command::new(tool)
+        .args(args)
+        .arg(so)
+        .output()
+        .map_err(|e| format!("running {tool}: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "{tool} failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// The dynamic symbols the library defines (`nm -D --defined-only`).
+pub fn exported_symbols(so: &Path) -> Result<Vec<String>, String> {
+    let text = tool_output("nm", &["-D", "--defined-only"], so)?;
+    Ok(text
+        .lines()
+        .filter_map(|l| l.split_whitespace().nth(2))
+        .map(str::to_owned)
+        .collect())
+}
+
+/// The NEEDED entries of the library (`readelf -d`).
+pub fn needed_libraries(so: &Path) -> Result<Vec<String>, String> {
+    let text = tool_output("readelf", &["-d"], so)?;
+    Ok(text
+        .lines()
+        .filter(|l| l.contains("(NEEDED)"))
+        .filter_map(|l| l.split('[').nth(1).and_then(|s| s.split(']').next()))
+        .map(str::to_owned)
+        .collect())
+}
+
+/// The .so exports exactly the 34 FMI functions and needs nothing beyond the C runtime.
+pub fn check_shared_object(so: &Path) -> Result<(), String> {
+    let symbols = exported_symbols(so)?;
+    let foreign: Vec<&String> = symbols.iter().filter(|s| !s.starts_with("fmi2")).collect();
+    if !foreign.is_empty() {
+        return Err(format!(
+            "{} exports non-FMI symbols: {foreign:?}",
+            so.display()
+        ));
+    }
+    if symbols.len() != 34 {
+        return Err(format!(
+            "{} exports {} FMI functions, expected 34: {symbols:?}",
+            so.display(),
+            symbols.len()
+        ));
+    }
+    let needed = needed_libraries(so)?;
+    let extra: Vec<&String> = needed
+        .iter()
+        .filter(|n| !ALLOWED_NEEDED.contains(&n.as_str()))
+        .collect();
+    if !extra.is_empty() {
+        return Err(format!(
+            "{} needs libraries beyond libc/libm/libgcc_s: {extra:?}",
+            so.display()
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The debug cdylib is built alongside the workspace's tests; check the same properties the
+    /// packaged release build is checked for.
+    #[test]
+    fn shared_object_exports_only_fmi_and_needs_only_the_c_runtime() {
+        let so = target_dir().join("debug").join(format!("lib{MODEL}.so"));
+        if !so.exists() {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let ok = Command::new(cargo)
+                .current_dir(generate::root())
+                .args(["build", "-p", "uvms_zmp_fmu", "--lib"])
+                .status()
+                .unwrap();
+            assert!(ok.success());
+        }
+        check_shared_object(&so).unwrap();
+    }
+}
