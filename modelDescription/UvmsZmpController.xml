@@ -3,7 +3,7 @@
 <fmiModelDescription
   fmiVersion="2.0"
   modelName="UvmsZmpController"
-  guid="{4f50355d-56a5-8422-f127-9d4dbdc96c5d}"
+  guid="{4aabaa27-9304-6d07-0d00-166602805831}"
   description="ZMP-based redundancy resolution for an underwater vehicle-manipulator system (Kang et al. 2017): joint commands for a 3-joint planar arm on a pitching floater"
   author="uvms-zmp team"
   version="0.1.0"
@@ -31,6 +31,9 @@
     </Unit>
     <Unit name="rad/s">
       <BaseUnit s="-1" rad="1"/>
+    </Unit>
+    <Unit name="rad/s2">
+      <BaseUnit s="-2" rad="1"/>
     </Unit>
     <Unit name="rad2/s">
       <BaseUnit s="-1" rad="2"/>
@@ -367,6 +370,22 @@
     <!-- index 73 -->
     <ScalarVariable name="payload_inertia" valueReference="246" description="Payload inertia about its own centre of mass, axis body y" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg.m2" start="0"/>
+    </ScalarVariable>
+    <!-- index 74 -->
+    <ScalarVariable name="qdd_max_1" valueReference="247" description="Acceleration limit of joint 1 (symmetric)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="rad/s2" start="2"/>
+    </ScalarVariable>
+    <!-- index 75 -->
+    <ScalarVariable name="qdd_max_2" valueReference="248" description="Acceleration limit of joint 2 (symmetric)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="rad/s2" start="2"/>
+    </ScalarVariable>
+    <!-- index 76 -->
+    <ScalarVariable name="qdd_max_3" valueReference="249" description="Acceleration limit of joint 3 (symmetric)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="rad/s2" start="2"/>
+    </ScalarVariable>
+    <!-- index 77 -->
+    <ScalarVariable name="task_accel" valueReference="250" description="Deceleration the task feedback plans with: feedback speed capped at sqrt(2 task_accel |e|)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="m/s2" start="0.2"/>
     </ScalarVariable>
   </ModelVariables>
   <ModelStructure>

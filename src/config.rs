@@ -96,6 +96,9 @@ pub struct LinkConfig {
     pub q_max: f64,
     /// Joint speed limit, symmetric [rad/s].
     pub qd_max: f64,
+    /// Joint acceleration limit, symmetric [rad/s^2] (the paper has none: without it the
+    /// null-space motion starts with a step in joint speed).
+    pub qdd_max: f64,
 }
 
 impl Default for LinkConfig {
@@ -108,6 +111,7 @@ impl Default for LinkConfig {
             q_min: -std::f64::consts::FRAC_PI_2,
             q_max: std::f64::consts::FRAC_PI_2,
             qd_max: 2.0,
+            qdd_max: 2.0,
         }
     }
 }
@@ -185,6 +189,10 @@ pub struct ControllerConfig {
     pub delta_x: f64,
     /// Task-space feedback gain K of xdot_d + K e [1/s].
     pub k_task: f64,
+    /// Deceleration the task feedback plans with [m/s^2]: the feedback speed is capped at
+    /// `sqrt(2 task_accel |e|)`, so a large error is closed without overshoot by joints with
+    /// acceleration limits. Below `2 task_accel / K^2` (1 mm by default) the feedback is linear.
+    pub task_accel: f64,
     /// Damped least squares switches on below this smallest singular value of J [m].
     pub sigma_threshold: f64,
     /// Damping factor lambda reached at an exact singularity [m].
@@ -202,6 +210,7 @@ impl Default for ControllerConfig {
             w_limit: vec![0.05, 0.05, 0.05],
             delta_x: 0.0,
             k_task: 20.0,
+            task_accel: 0.2,
             sigma_threshold: 0.04,
             lambda_max: 0.04,
             internal_step: 0.001,
@@ -348,6 +357,7 @@ impl Default for Config {
             q_min: q_min * deg,
             q_max: q_max * deg,
             qd_max: 1.5,
+            qdd_max: 2.0,
         };
         Config {
             gravity: 9.81,
@@ -419,6 +429,7 @@ impl Config {
                 ));
             }
             positive(&f("qd_max"), link.qd_max)?;
+            positive(&f("qdd_max"), link.qdd_max)?;
         }
         non_negative("payload.mass", self.payload.mass)?;
         non_negative("payload.inertia", self.payload.inertia)?;
@@ -441,6 +452,7 @@ impl Config {
         }
         finite("controller.delta_x", c.delta_x)?;
         non_negative("controller.k_task", c.k_task)?;
+        positive("controller.task_accel", c.task_accel)?;
         positive("controller.sigma_threshold", c.sigma_threshold)?;
         non_negative("controller.lambda_max", c.lambda_max)?;
         positive("controller.internal_step", c.internal_step)?;

@@ -18,7 +18,7 @@ use crate::config::{Config, ConfigError, Mode, TrajectorySource};
 use crate::kinematics::{body_to_earth, Chain};
 use crate::performance::IndexParams;
 use crate::pitch_control::PitchController;
-use crate::redundancy::{self, Damping, Flags, JointBounds, Resolution};
+use crate::redundancy::{self, Damping, Flags, JointBounds, JointState, Resolution};
 use crate::trajectory::Cubic;
 use crate::zmp::quasi_static_x;
 
@@ -159,6 +159,8 @@ pub struct ControllerState<const N: usize> {
     pub time: f64,
     /// Commanded joint angles [rad].
     pub q_cmd: [f64; N],
+    /// The null-space part of the joint rates of the last internal step [rad/s].
+    pub null_prev: [f64; N],
     /// Pitch-law integrator [rad s].
     pub pitch_integral: f64,
     /// Last external reference and the velocity estimated from it.
@@ -195,6 +197,7 @@ pub struct Controller<const N: usize> {
     kappa: f64,
     delta_x: f64,
     k_task: f64,
+    task_accel: f64,
     internal_step: f64,
     total_mass: f64,
     source: TrajectorySource,
@@ -222,6 +225,7 @@ impl<const N: usize> Controller<N> {
                 q_min: SVector::from(q_min),
                 q_max: SVector::from(q_max),
                 qd_max: SVector::from_fn(|i, _| config.links[i].qd_max),
+                qdd_max: SVector::from_fn(|i, _| config.links[i].qdd_max),
             },
             damping: Damping {
                 sigma_threshold: c.sigma_threshold,
@@ -232,6 +236,7 @@ impl<const N: usize> Controller<N> {
             kappa: c.kappa,
             delta_x: c.delta_x,
             k_task: c.k_task,
+            task_accel: c.task_accel,
             internal_step: c.internal_step,
             total_mass: config.floater.mass + chain.arm_mass(),
             source: t.source,
@@ -245,6 +250,7 @@ impl<const N: usize> Controller<N> {
             state: ControllerState {
                 time: 0.0,
                 q_cmd: [0.0; N],
+                null_prev: [0.0; N],
                 pitch_integral: 0.0,
                 external_ref: [0.0; 2],
                 external_ref_vel: [0.0; 2],
@@ -276,6 +282,7 @@ impl<const N: usize> Controller<N> {
             self.state.q_cmd[i] =
                 inputs.q_meas[i].clamp(self.bounds.q_min[i], self.bounds.q_max[i]);
         }
+        self.state.null_prev = [0.0; N];
         self.pitch.set_integral(0.0);
         self.state.external_ref = inputs.ee_ref;
         self.state.external_ref_vel = [0.0; 2];
@@ -405,13 +412,18 @@ impl<const N: usize> Controller<N> {
             }
         };
 
+        let joints = JointState {
+            q,
+            dt,
+            null_prev: SVector::from(self.state.null_prev),
+        };
         let res: Resolution<N> = match self.mode {
             Mode::PseudoInverse | Mode::RedundancyResolution => {
-                let v = vel_d + (pos_now - pose.ee) * self.k_task;
+                let v = vel_d + self.feedback(&(pos_now - pose.ee));
                 if self.mode == Mode::PseudoInverse {
-                    redundancy::pseudo_inverse(&jac, &v, &q, dt, &self.bounds, &self.damping)
+                    redundancy::pseudo_inverse(&jac, &v, &joints, &self.bounds, &self.damping)
                 } else {
-                    redundancy::resolve(&jac, &v, &gamma, &q, dt, &self.bounds, &self.damping)
+                    redundancy::resolve(&jac, &v, &gamma, &joints, &self.bounds, &self.damping)
                 }
             }
             Mode::PitchControl => {
@@ -424,12 +436,10 @@ impl<const N: usize> Controller<N> {
                 for k in 0..N {
                     j1[(0, k)] = -s * jac[(0, k)] + c * jac[(1, k)];
                 }
-                let v = SVector::<f64, 1>::new(
-                    vel_d.y
-                        + (pos_now.y - ee_earth.y) * self.k_task
-                        + inputs.pitch_rate_meas * ee_earth.x,
-                );
-                redundancy::resolve(&j1, &v, &gamma, &q, dt, &self.bounds, &self.damping)
+                let e = SVector::<f64, 1>::new(pos_now.y - ee_earth.y);
+                let v = SVector::<f64, 1>::new(vel_d.y + inputs.pitch_rate_meas * ee_earth.x)
+                    + self.feedback(&e);
+                redundancy::resolve(&j1, &v, &gamma, &joints, &self.bounds, &self.damping)
             }
         };
 
@@ -438,6 +448,7 @@ impl<const N: usize> Controller<N> {
             q_next[i] = q_next[i].clamp(self.bounds.q_min[i], self.bounds.q_max[i]);
         }
         self.state.q_cmd = q_next.into();
+        self.state.null_prev = res.null.into();
         self.state.time = t1;
         self.state.pitch_integral = self.pitch.integral();
         StepResult {
@@ -446,6 +457,17 @@ impl<const N: usize> Controller<N> {
             delta,
             flags: res.flags,
         }
+    }
+
+    /// Task feedback `K e`, its speed capped at `sqrt(2 a |e|)` (the speed from which the task
+    /// can still brake to zero error at `a`): linear for small errors, no overshoot for large.
+    fn feedback<const M: usize>(&self, e: &SVector<f64, M>) -> SVector<f64, M> {
+        let n = e.norm();
+        if n == 0.0 {
+            return *e;
+        }
+        let speed = (self.k_task * n).min((2.0 * self.task_accel * n).sqrt());
+        e * (speed / n)
     }
 
     /// The outputs at the commanded configuration (with measured pitch and joints).

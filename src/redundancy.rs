@@ -17,7 +17,7 @@ impl Flags {
     pub const DAMPING_ACTIVE: u32 = 1;
     /// A joint was held at a position limit.
     pub const JOINT_LIMIT_ACTIVE: u32 = 2;
-    /// A joint was held at its speed limit.
+    /// A joint was held at its speed limit (or at the rate its acceleration limit allows).
     pub const VELOCITY_SATURATED: u32 = 4;
     /// An input was refused (non-finite); set by the controller, never here.
     pub const INPUT_REFUSED: u32 = 8;
@@ -44,6 +44,9 @@ pub struct JointBounds<const N: usize> {
     pub q_max: SVector<f64, N>,
     /// Symmetric speed limits [rad/s].
     pub qd_max: SVector<f64, N>,
+    /// Symmetric acceleration limits [rad/s^2]: joints approaching a position limit are slowed
+    /// so that they could brake to rest at it, `|qd| <= sqrt(2 qdd_max d)` at a distance `d`.
+    pub qdd_max: SVector<f64, N>,
 }
 
 /// The damped-least-squares schedule (Nakamura & Hanafusa; Maciejewski & Klein):
@@ -77,6 +80,8 @@ pub struct Resolution<const N: usize> {
     pub sigma_min: f64,
     /// Task scale actually achieved (1 = the whole task velocity).
     pub task_scale: f64,
+    /// The null-space part of `qd` (zero when the null-space term was dropped) [rad/s].
+    pub null: SVector<f64, N>,
     /// What was active.
     pub flags: Flags,
 }
@@ -179,19 +184,32 @@ pub fn damped_pseudo_inverse<const M: usize, const N: usize>(
 pub fn pseudo_inverse<const M: usize, const N: usize>(
     jac: &SMatrix<f64, M, N>,
     v: &SVector<f64, M>,
-    q: &SVector<f64, N>,
-    dt: f64,
+    joints: &JointState<N>,
     bounds: &JointBounds<N>,
     damping: &Damping,
 ) -> Resolution<N> {
-    resolve(jac, v, &SVector::zeros(), q, dt, bounds, damping)
+    resolve(jac, v, &SVector::zeros(), joints, bounds, damping)
+}
+
+/// Where the joints are, the length of the step to resolve, and the self-motion so far.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointState<const N: usize> {
+    /// Joint angles [rad].
+    pub q: SVector<f64, N>,
+    /// Step length [s].
+    pub dt: f64,
+    /// The null-space part of the previous step's rates, [`Resolution::null`] [rad/s]. The
+    /// null-space term may differ from it by at most `qdd_max dt` per joint: without this the
+    /// self-motion starts and stops with a step in joint speed, whose accelerations move the
+    /// true (dynamic) ZMP by centimetres.
+    pub null_prev: SVector<f64, N>,
 }
 
 /// The gradient projection method, eqs. (8), (9), (16): `qd = J# v + (I - J# J) gamma`, with
 /// `gamma = -kappa grad Xi` given by the caller, damped least squares, and the limits.
 ///
-/// Limits become rate bounds for this step, `lo <= qd <= hi`, from the speed limits and from
-/// `q_min <= q + qd dt <= q_max`. While a free joint leaves its bounds, the worst one is held at
+/// Limits become rate bounds for this step, `lo <= qd <= hi`, from the speed, acceleration and
+/// position limits (see `RateBounds::new`). While a free joint leaves its bounds, the worst one is held at
 /// its bound and the rest re-solve the task around it (its column removed from J, its share of
 /// the task subtracted). If the free joints can no longer carry the task, the task is solved
 /// alone and the null-space term scaled down until it fits; if the task alone does not fit
@@ -200,49 +218,52 @@ pub fn resolve<const M: usize, const N: usize>(
     jac: &SMatrix<f64, M, N>,
     v: &SVector<f64, M>,
     gamma: &SVector<f64, N>,
-    q: &SVector<f64, N>,
-    dt: f64,
+    joints: &JointState<N>,
     bounds: &JointBounds<N>,
     damping: &Damping,
 ) -> Resolution<N> {
-    let rb = RateBounds::new(q, dt, bounds);
+    let rb = RateBounds::new(&joints.q, joints.dt, bounds);
+    let slew = Slew {
+        prev: joints.null_prev,
+        step: bounds.qdd_max * joints.dt,
+    };
     let sigma_min = smallest_singular_value(jac);
     let mut flags = Flags::default();
     if damping.lambda_squared(sigma_min) > 0.0 {
         flags.set(Flags::DAMPING_ACTIVE);
     }
 
-    // Phase 0: the task and the whole null-space term.
-    if let Some(sol) = saturate_in_null_space(jac, v, gamma, &rb, damping, sigma_min) {
-        flags.0 |= sol.flags.0;
-        return Resolution {
-            qd: sol.qd,
-            sigma_min,
-            task_scale: 1.0,
-            flags,
-        };
-    }
-    // Phase 1: the task alone, then as much of the null-space term as fits (projected onto the
-    // joints that are still free, so the task is not disturbed).
-    if let Some(sol) = saturate_in_null_space(jac, v, &SVector::zeros(), &rb, damping, sigma_min) {
-        flags.0 |= sol.flags.0;
-        let n = sol.projector * gamma;
-        let mut alpha: f64 = 1.0;
-        let mut binding = None;
-        for i in 0..N {
-            let room = if n[i] > 0.0 {
-                (rb.hi[i] - sol.qd[i]) / n[i]
-            } else if n[i] < 0.0 {
-                (rb.lo[i] - sol.qd[i]) / n[i]
-            } else {
-                continue;
+    // Phase 0: the task and the whole null-space term. A joint driven into a position limit is
+    // held there and the others carry on, with the task and the null-space motion.
+    let mut held = Held::none();
+    let stopped = match saturate_in_null_space(
+        jac,
+        v,
+        Some((gamma, &slew)),
+        &rb,
+        damping,
+        sigma_min,
+        &mut held,
+        true,
+    ) {
+        Outcome::Solved(sol) => {
+            flags.0 |= sol.flags.0;
+            return Resolution {
+                qd: sol.qd,
+                sigma_min,
+                task_scale: 1.0,
+                null: sol.null,
+                flags,
             };
-            if room < alpha {
-                alpha = room.max(0.0);
-                binding = Some(i);
-            }
         }
-        let qd = sol.qd + n * alpha;
+        Outcome::Stopped(last) => last,
+    };
+    // Phase 1: a speed bound stopped phase 0. Keep the task and scale the null-space term as a
+    // whole: qd(a) = task + a null, the largest a in [0, 1] that fits.
+    if let Some((alpha, binding)) = largest_fitting_scale(&stopped.task, &stopped.null, &rb) {
+        flags.0 |= held.flags.0;
+        let null = stopped.null * alpha;
+        let qd = stopped.task + null;
         if let Some(i) = binding {
             flags.set(rb.flag(i, qd[i]));
         }
@@ -250,36 +271,63 @@ pub fn resolve<const M: usize, const N: usize>(
             qd,
             sigma_min,
             task_scale: 1.0,
+            null,
+            flags,
+        };
+    }
+    // Phase 1b: the task alone, holding joints at any bound it needs, then as much of the
+    // null-space term of the free joints as fits.
+    if let Outcome::Solved(sol) =
+        saturate_in_null_space(jac, v, None, &rb, damping, sigma_min, &mut held, false)
+    {
+        flags.0 |= sol.flags.0;
+        let null = sol.projector * slew.apply(&(sol.projector * gamma));
+        let (alpha, binding) = largest_fitting_scale(&sol.qd, &null, &rb).unwrap_or((0.0, None));
+        let null = null * alpha;
+        let qd = sol.qd + null;
+        if let Some(i) = binding {
+            flags.set(rb.flag(i, qd[i]));
+        }
+        if alpha < 1.0 && null.norm() > 0.0 && binding.is_none() {
+            flags.set(Flags::VELOCITY_SATURATED);
+        }
+        return Resolution {
+            qd,
+            sigma_min,
+            task_scale: 1.0,
+            null,
             flags,
         };
     }
 
-    // Phase 2: scale the task. qd(s) = s * J# v is linear in s; take the largest s in [0, 1] that
-    // keeps every joint within its bounds (bounds that exclude zero are met by clamping).
+    // Phase 2: scale the task. qd(s) = s J# v; the largest s in [0, 1] that fits keeps the
+    // direction of the task motion. (s = 0 always fits unless a joint is outside its limits and
+    // must return, which the clamp below does.)
     flags.set(Flags::TASK_INFEASIBLE);
     let pinv = damped_pseudo_inverse(jac, damping.lambda_squared(sigma_min));
-    let full = pinv * v;
-    let mut s: f64 = 1.0;
-    for i in 0..N {
-        if full[i] > 0.0 && rb.hi[i] >= 0.0 {
-            s = s.min(rb.hi[i] / full[i]);
-        } else if full[i] < 0.0 && rb.lo[i] <= 0.0 {
-            s = s.min(rb.lo[i] / full[i]);
+    let task = pinv * v;
+    let (s, binding) = match FitWindow::new(&SVector::zeros(), &task, &rb) {
+        Some(w) if w.lo <= 1.0 && w.hi >= 0.0 => {
+            if w.hi < 1.0 {
+                (w.hi, w.hi_joint)
+            } else {
+                (1.0, None)
+            }
         }
+        _ => (0.0, None),
+    };
+    let mut qd = task * s;
+    for i in 0..N {
+        qd[i] = qd[i].clamp(rb.lo[i], rb.hi[i]);
     }
-    let s = s.clamp(0.0, 1.0);
-    let mut qd = full * s;
-    for i in 0..N {
-        let clamped = qd[i].clamp(rb.lo[i], rb.hi[i]);
-        if full[i] != 0.0 && (clamped == rb.hi[i] || clamped == rb.lo[i]) {
-            flags.set(rb.flag(i, qd[i]));
-        }
-        qd[i] = clamped;
+    if let Some(i) = binding {
+        flags.set(rb.flag(i, qd[i]));
     }
     Resolution {
         qd,
         sigma_min,
         task_scale: s,
+        null: SVector::zeros(),
         flags,
     }
 }
@@ -293,6 +341,9 @@ struct RateBounds<const N: usize> {
 }
 
 impl<const N: usize> RateBounds<N> {
+    /// The rate window of each joint for a step of `dt` from `q`: the speed limit, the position
+    /// limits `q_min <= q + qd dt <= q_max`, and braking in time for them,
+    /// `|qd| <= sqrt(2 qdd_max d)` at a distance `d` from the limit.
     fn new(q: &SVector<f64, N>, dt: f64, b: &JointBounds<N>) -> Self {
         let mut r = RateBounds {
             lo: SVector::zeros(),
@@ -302,8 +353,11 @@ impl<const N: usize> RateBounds<N> {
         };
         for i in 0..N {
             let vmax = b.qd_max[i];
-            let pos_lo = (b.q_min[i] - q[i]) / dt;
-            let pos_hi = (b.q_max[i] - q[i]) / dt;
+            let amax = b.qdd_max[i];
+            let to_min = q[i] - b.q_min[i];
+            let to_max = b.q_max[i] - q[i];
+            let pos_lo = (-to_min / dt).max(-(2.0 * amax * to_min.max(0.0)).sqrt());
+            let pos_hi = (to_max / dt).min((2.0 * amax * to_max.max(0.0)).sqrt());
             let (mut lo, mut hi) = (-vmax, vmax);
             if pos_lo > lo {
                 lo = pos_lo;
@@ -325,14 +379,18 @@ impl<const N: usize> RateBounds<N> {
         r
     }
 
-    /// The flag for holding joint `i` at the bound on the side of `qd`.
-    fn flag(&self, i: usize, qd: f64) -> u32 {
-        let from_position = if qd >= 0.5 * (self.lo[i] + self.hi[i]) {
+    /// Whether the bound of joint `i` on the side of `qd` comes from a position limit.
+    fn bound_is_position(&self, i: usize, qd: f64) -> bool {
+        if qd >= 0.5 * (self.lo[i] + self.hi[i]) {
             self.hi_from_position[i]
         } else {
             self.lo_from_position[i]
-        };
-        if from_position {
+        }
+    }
+
+    /// The flag for holding joint `i` at the bound on the side of `qd`.
+    fn flag(&self, i: usize, qd: f64) -> u32 {
+        if self.bound_is_position(i, qd) {
             Flags::JOINT_LIMIT_ACTIVE
         } else {
             Flags::VELOCITY_SATURATED
@@ -340,40 +398,154 @@ impl<const N: usize> RateBounds<N> {
     }
 }
 
+/// The rate limit of the null-space term: it may differ from the previous step's by at most
+/// `step` per joint.
+struct Slew<const N: usize> {
+    prev: SVector<f64, N>,
+    step: SVector<f64, N>,
+}
+
+impl<const N: usize> Slew<N> {
+    fn apply(&self, null: &SVector<f64, N>) -> SVector<f64, N> {
+        SVector::from_fn(|i, _| {
+            null[i].clamp(self.prev[i] - self.step[i], self.prev[i] + self.step[i])
+        })
+    }
+}
+
 /// A solution of the saturation loop.
 struct Saturated<const N: usize> {
     qd: SVector<f64, N>,
+    /// Its null-space part.
+    null: SVector<f64, N>,
     /// The null-space projector of the free joints, `W - (J W)# (J W)`.
     projector: SMatrix<f64, N, N>,
     flags: Flags,
 }
 
-/// One phase of the saturation loop; `None` when the free joints cannot carry the task.
+/// The joints held at a bound, and at which rate.
+struct Held<const N: usize> {
+    free: [bool; N],
+    qd: SVector<f64, N>,
+    flags: Flags,
+}
+
+impl<const N: usize> Held<N> {
+    fn none() -> Self {
+        Held {
+            free: [true; N],
+            qd: SVector::zeros(),
+            flags: Flags::default(),
+        }
+    }
+}
+
+/// How a saturation loop ended.
+enum Outcome<const N: usize> {
+    /// Every free joint is inside its bounds.
+    Solved(Saturated<N>),
+    /// A joint left a bound this loop may not hold it at (or too few joints would stay free):
+    /// the last solution, split into its task part and its null-space part.
+    Stopped(Split<N>),
+}
+
+/// `qd = task + null`.
+struct Split<const N: usize> {
+    task: SVector<f64, N>,
+    null: SVector<f64, N>,
+}
+
+/// The interval of scales `a` with `lo <= base + a dir <= hi` for every joint, and the joints
+/// whose bounds set its ends.
+struct FitWindow {
+    lo: f64,
+    hi: f64,
+    lo_joint: Option<usize>,
+    hi_joint: Option<usize>,
+}
+
+impl FitWindow {
+    /// `None` if no scale fits.
+    fn new<const N: usize>(
+        base: &SVector<f64, N>,
+        dir: &SVector<f64, N>,
+        rb: &RateBounds<N>,
+    ) -> Option<Self> {
+        const EPS: f64 = 1e-12;
+        let mut w = FitWindow {
+            lo: f64::NEG_INFINITY,
+            hi: f64::INFINITY,
+            lo_joint: None,
+            hi_joint: None,
+        };
+        for i in 0..N {
+            if dir[i].abs() <= EPS {
+                if base[i] < rb.lo[i] - EPS || base[i] > rb.hi[i] + EPS {
+                    return None;
+                }
+                continue;
+            }
+            let t1 = (rb.lo[i] - base[i]) / dir[i];
+            let t2 = (rb.hi[i] - base[i]) / dir[i];
+            let (l, h) = if dir[i] > 0.0 { (t1, t2) } else { (t2, t1) };
+            if l > w.lo {
+                w.lo = l;
+                w.lo_joint = Some(i);
+            }
+            if h < w.hi {
+                w.hi = h;
+                w.hi_joint = Some(i);
+            }
+        }
+        (w.lo <= w.hi + EPS).then_some(w)
+    }
+}
+
+/// The largest scale `a` in [0, 1] of the null-space part that fits, and the joint whose bound
+/// sets it (if it is below 1); `None` if no `a` in [0, 1] fits.
+fn largest_fitting_scale<const N: usize>(
+    base: &SVector<f64, N>,
+    dir: &SVector<f64, N>,
+    rb: &RateBounds<N>,
+) -> Option<(f64, Option<usize>)> {
+    let w = FitWindow::new(base, dir, rb)?;
+    if w.lo > 1.0 || w.hi < 0.0 {
+        return None;
+    }
+    Some(if w.hi < 1.0 {
+        (w.hi, w.hi_joint)
+    } else {
+        (1.0, None)
+    })
+}
+
+/// The saturation loop: solve `qd = qd_held + (J W)# (v - J qd_held) + P_W slew(P_W gamma)`,
+/// `P_W = W - (J W)# J W`,
+/// over the free joints (mask W); while a free joint leaves its bounds, hold the worst one
+/// (largest excess relative to its window) at its bound and solve again. With
+/// `position_only`, only position bounds may be held; any other violation stops the loop.
+#[allow(clippy::too_many_arguments)]
 fn saturate_in_null_space<const M: usize, const N: usize>(
     jac: &SMatrix<f64, M, N>,
     v: &SVector<f64, M>,
-    gamma: &SVector<f64, N>,
+    null_term: Option<(&SVector<f64, N>, &Slew<N>)>,
     rb: &RateBounds<N>,
     damping: &Damping,
     sigma_full: f64,
-) -> Option<Saturated<N>> {
-    let mut free = [true; N];
-    let mut qd_sat = SVector::<f64, N>::zeros();
-    let mut flags = Flags::default();
+    held: &mut Held<N>,
+    position_only: bool,
+) -> Outcome<N> {
     for _ in 0..=N {
         let mut jw = *jac;
         let mut w = SMatrix::<f64, N, N>::zeros();
         let mut n_free = 0;
         for i in 0..N {
-            if free[i] {
+            if held.free[i] {
                 w[(i, i)] = 1.0;
                 n_free += 1;
             } else {
                 jw.column_mut(i).fill(0.0);
             }
-        }
-        if n_free < M {
-            return None;
         }
         let sigma_w = if n_free == N {
             sigma_full
@@ -381,15 +553,20 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
             smallest_singular_value(&jw)
         };
         let pinv = damped_pseudo_inverse(&jw, damping.lambda_squared(sigma_w));
-        let residual = v - jac * qd_sat;
+        let residual = v - jac * held.qd;
         let projector = w - pinv * jw;
-        let qd = qd_sat + pinv * residual + projector * gamma;
+        let task = held.qd + pinv * residual;
+        // The slewed term is projected again so that it stays in the null space of the task.
+        let null = match null_term {
+            Some((gamma, slew)) => projector * slew.apply(&(projector * gamma)),
+            None => SVector::zeros(),
+        };
+        let qd = task + null;
 
-        // The free joint that leaves its bounds by the largest margin, relative to its range.
         let mut worst = None;
         let mut worst_excess = 0.0;
         for i in 0..N {
-            if !free[i] {
+            if !held.free[i] {
                 continue;
             }
             let span = (rb.hi[i] - rb.lo[i]).abs().max(1e-12);
@@ -399,22 +576,31 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
                 worst = Some(i);
             }
         }
-        match worst {
-            None => {
-                return Some(Saturated {
-                    qd,
-                    projector,
-                    flags,
-                })
-            }
-            Some(i) => {
-                free[i] = false;
-                qd_sat[i] = qd[i].clamp(rb.lo[i], rb.hi[i]);
-                flags.set(rb.flag(i, qd[i]));
-            }
+        let Some(i) = worst else {
+            return Outcome::Solved(Saturated {
+                qd,
+                null,
+                projector,
+                flags: held.flags,
+            });
+        };
+        if (position_only && !rb.bound_is_position(i, qd[i])) || n_free <= M {
+            return Outcome::Stopped(Split { task, null });
         }
+        held.free[i] = false;
+        held.qd[i] = qd[i].clamp(rb.lo[i], rb.hi[i]);
+        held.flags.set(rb.flag(i, qd[i]));
     }
-    None
+    unreachable_split(jac)
+}
+
+/// The loop holds one joint per pass and stops before fewer than M are free, so it ends within
+/// N + 1 passes; this keeps the signature total without a panic path.
+fn unreachable_split<const M: usize, const N: usize>(_: &SMatrix<f64, M, N>) -> Outcome<N> {
+    Outcome::Stopped(Split {
+        task: SVector::zeros(),
+        null: SVector::zeros(),
+    })
 }
 
 #[cfg(test)]
@@ -433,6 +619,15 @@ mod tests {
             q_min: SVector::from([-1.5, -2.6, -2.6]),
             q_max: SVector::from([1.5, 2.6, 2.6]),
             qd_max: SVector::from([1.5, 1.5, 1.5]),
+            qdd_max: SVector::from([1e6, 1e6, 1e6]),
+        }
+    }
+
+    fn at(q: SVector<f64, 3>, dt: f64) -> JointState<3> {
+        JointState {
+            q,
+            dt,
+            null_prev: SVector::zeros(),
         }
     }
 
@@ -481,8 +676,7 @@ mod tests {
             &jac,
             &SVector::zeros(),
             &gamma,
-            &q,
-            1e-3,
+            &at(q, 1e-3),
             &bounds(),
             &damping(),
         );
@@ -498,12 +692,19 @@ mod tests {
         let mut b = bounds();
         b.qd_max = SVector::from([0.05, 5.0, 5.0]);
         let v = SVector::from([0.3, 0.0]);
-        let unconstrained = resolve(&jac, &v, &SVector::zeros(), &q, 1e-3, &bounds(), &damping());
+        let unconstrained = resolve(
+            &jac,
+            &v,
+            &SVector::zeros(),
+            &at(q, 1e-3),
+            &bounds(),
+            &damping(),
+        );
         assert!(
             unconstrained.qd[0].abs() > 0.05,
             "premise: joint 1 wants more than 0.05 rad/s"
         );
-        let r = resolve(&jac, &v, &SVector::zeros(), &q, 1e-3, &b, &damping());
+        let r = resolve(&jac, &v, &SVector::zeros(), &at(q, 1e-3), &b, &damping());
         assert!(r.qd[0].abs() <= 0.05 + 1e-12);
         assert!((jac * r.qd - v).norm() < 1e-9);
         assert!(r.flags.has(Flags::VELOCITY_SATURATED));
@@ -518,7 +719,7 @@ mod tests {
         let mut b = bounds();
         b.qd_max = SVector::from([0.01, 0.01, 0.01]);
         let v = SVector::from([1.0, 1.0]);
-        let r = resolve(&jac, &v, &SVector::zeros(), &q, 1e-3, &b, &damping());
+        let r = resolve(&jac, &v, &SVector::zeros(), &at(q, 1e-3), &b, &damping());
         assert!(r.flags.has(Flags::TASK_INFEASIBLE));
         assert!(r.task_scale < 1.0);
         for i in 0..3 {
@@ -536,8 +737,7 @@ mod tests {
             &jac,
             &SVector::zeros(),
             &gamma,
-            &q,
-            1e-3,
+            &at(q, 1e-3),
             &bounds(),
             &damping(),
         );
@@ -556,8 +756,7 @@ mod tests {
             &jac,
             &SVector::from([0.0, -0.5]),
             &SVector::zeros(),
-            &q,
-            1e-3,
+            &at(q, 1e-3),
             &bounds(),
             &damping(),
         );
@@ -593,7 +792,7 @@ mod tests {
             let mut b = bounds();
             b.q_min = SVector::from([-3.3, -3.3, -3.3]);
             b.q_max = SVector::from([3.3, 3.3, 3.3]);
-            let r = resolve(&jac, &SVector::from(v), &SVector::from(gamma), &q, dt, &b, &d);
+            let r = resolve(&jac, &SVector::from(v), &SVector::from(gamma), &at(q, dt), &b, &d);
             prop_assert!(r.sigma_min.is_finite());
             for i in 0..3 {
                 prop_assert!(r.qd[i].is_finite());
@@ -603,11 +802,40 @@ mod tests {
             }
             // 1-D and 3-D tasks too.
             let j1 = jac.fixed_rows::<1>(1).into_owned();
-            let r1 = resolve(&j1, &SVector::from([v[1]]), &SVector::from(gamma), &q, dt, &b, &d);
+            let r1 = resolve(&j1, &SVector::from([v[1]]), &SVector::from(gamma), &at(q, dt), &b, &d);
             prop_assert!(r1.qd.iter().all(|x| x.is_finite()));
             let j3 = c.ee_pose_jacobian(&c.forward(&q));
-            let r3 = resolve(&j3, &SVector::from([v[0], v[1], 0.1]), &SVector::from(gamma), &q, dt, &b, &d);
+            let r3 = resolve(&j3, &SVector::from([v[0], v[1], 0.1]), &SVector::from(gamma), &at(q, dt), &b, &d);
             prop_assert!(r3.qd.iter().all(|x| x.is_finite()));
+        }
+
+        /// The null-space part changes by at most qdd_max dt per joint and step (up to the
+        /// re-projection, which can spread a change over the joints: at most sqrt(N) of it), it
+        /// stays in the null space, and the task is kept.
+        #[test]
+        fn null_space_motion_is_rate_limited(
+            q in prop::array::uniform3(-1.2f64..1.2),
+            gamma in prop::array::uniform3(-50.0f64..50.0),
+            steps in 1usize..200,
+        ) {
+            let c = chain();
+            let mut b = bounds();
+            b.qdd_max = SVector::from([2.0, 2.0, 2.0]);
+            let dt = 1e-3;
+            let q = SVector::from(q);
+            let jac = c.ee_jacobian(&c.forward(&q));
+            prop_assume!(smallest_singular_value(&jac) > 0.05);
+            let mut null_prev = SVector::zeros();
+            for _ in 0..steps {
+                let joints = JointState { q, dt, null_prev };
+                let r = resolve(&jac, &SVector::zeros(), &SVector::from(gamma), &joints, &b, &damping());
+                for i in 0..3 {
+                    prop_assert!((r.null[i] - null_prev[i]).abs() <= 3f64.sqrt() * 2.0 * dt + 1e-12);
+                }
+                prop_assert!((jac * r.qd).norm() < 1e-9);
+                prop_assert!((jac * r.null).norm() < 1e-9);
+                null_prev = r.null;
+            }
         }
 
         /// Where no limit binds, the task velocity is reproduced exactly (undamped region).
@@ -621,7 +849,7 @@ mod tests {
             let q = SVector::from(q);
             let jac = c.ee_jacobian(&c.forward(&q));
             prop_assume!(smallest_singular_value(&jac) > 0.05);
-            let r = resolve(&jac, &SVector::from(v), &SVector::from(gamma), &q, 1e-3, &bounds(), &damping());
+            let r = resolve(&jac, &SVector::from(v), &SVector::from(gamma), &at(q, 1e-3), &bounds(), &damping());
             prop_assume!(r.flags.0 == 0);
             prop_assert!((jac * r.qd - SVector::from(v)).norm() < 1e-10);
         }

@@ -173,17 +173,20 @@ fn a_near_singular_start_is_left_without_nan() {
     assert!(damped);
     assert!(
         c.last_outputs().ee_error < 1e-3,
-        "left the singularity and reached the reference"
+        "left the singularity and reached the reference: {:?}",
+        c.last_outputs()
     );
 }
 
-/// A pitch plant for the floater: `I theta'' = -k_r theta - c theta' - g M x_zmp(theta, q)`, with a
-/// hydrostatic stiffness `k_r = g M k_ff` that makes the default feed-forward exact.
-#[test]
-fn pitch_control_reaches_the_commanded_pitch_and_holds_the_depth() {
+/// The paper's Section V.2 experiment on a pitch plant for the floater:
+/// `I theta'' = -k_r theta - c theta' - g M (x_zmp - x_b)`: hydrostatic stiffness `k_r`, damping
+/// `c`, and a centre of buoyancy at `x_b` from the floater's CG, where the floater floats level
+/// before the experiment (`x_b` = the start configuration's ZMP, as the paper's -110 mm). With
+/// `k_r = g M k_ff` the default feed-forward is exact; the PID part has to do the rest.
+fn pitch_experiment(k_r_error: f64) -> (f64, f64, f64, f64) {
     let mut config = Config::default();
     config.controller.mode = Mode::PitchControl;
-    // The paper's experiment: EE held at 650 mm, starting 210 mm aft.
+    // EE held at 650 mm depth, starting 210 mm aft, as in the paper.
     config.trajectory.start = [-0.21, 0.65];
     config.trajectory.end = [-0.21, 0.65];
     let chain = uvms_zmp::kinematics::Chain::<3>::from_config(&config).unwrap();
@@ -191,51 +194,63 @@ fn pitch_control_reaches_the_commanded_pitch_and_holds_the_depth() {
         .configuration_with_q1(&nalgebra::Vector2::new(-0.21, 0.65), -0.6, 1.0)
         .unwrap();
     let mut c = TestbedController::new(&config).unwrap();
-    let total_mass = 12.0;
-    let g = 9.81;
-    let k_r = g * total_mass * config.pitch_control.k_ff;
-    let (inertia, damping) = (1.5, 25.0);
-    let (mut theta, mut omega) = (0.0f64, 0.0f64);
-    let mut inputs = Inputs::<3> {
+    let inputs0 = Inputs::<3> {
         q_meas: q_start,
         ..Inputs::default()
     };
-    c.initialize(0.0, &inputs).unwrap();
+    let x_b = c.initialize(0.0, &inputs0).unwrap().x_zmp;
+    config.pitch_control.delta_x0 = x_b;
+    let mut c = TestbedController::new(&config).unwrap();
+    c.initialize(0.0, &inputs0).unwrap();
+    let mut inputs = inputs0;
+    let (total_mass, g) = (12.0, 9.81);
+    let k_r = g * total_mass * config.pitch_control.k_ff * k_r_error;
+    let (inertia, damping) = (1.5, 25.0);
+    let (mut theta, mut omega) = (0.0f64, 0.0f64);
     let target = -20f64.to_radians();
     let dt = 1e-3;
-    let mut max_depth_error: f64 = 0.0;
+    let (mut max_depth_error, mut at_20_s, mut delta_at_20_s) = (0.0f64, 0.0, 0.0);
     for k in 0..40_000 {
         inputs.q_meas = c.last_outputs().q_cmd;
         inputs.pitch_meas = theta;
         inputs.pitch_rate_meas = omega;
+        // -20 deg at t = 0, back to level at t = 20 s.
         inputs.pitch_ref = if k < 20_000 { target } else { 0.0 };
         let o = *c.advance(k as f64 * dt, dt, &inputs).unwrap();
-        let alpha = (-k_r * theta - damping * omega - g * total_mass * o.x_zmp) / inertia;
+        let alpha = (-k_r * theta - damping * omega - g * total_mass * (o.x_zmp - x_b)) / inertia;
         omega += alpha * dt;
         theta += omega * dt;
-        if k > 100 {
-            max_depth_error = max_depth_error.max(o.ee_error);
-        }
+        max_depth_error = max_depth_error.max(o.ee_error);
         if k == 19_999 {
-            assert!(
-                (theta - target).abs() < 1f64.to_radians(),
-                "pitch {} deg after 20 s",
-                theta.to_degrees()
-            );
-            assert!(
-                o.delta_x > 0.0,
-                "nose-down needs the ZMP forward, got {}",
-                o.delta_x
-            );
+            at_20_s = theta;
+            delta_at_20_s = o.delta_x - x_b;
         }
     }
-    assert!(
-        theta.abs() < 1f64.to_radians(),
-        "back to level: {} deg",
-        theta.to_degrees()
-    );
-    assert!(
-        max_depth_error < 2e-3,
-        "depth held within {max_depth_error} m"
-    );
+    (at_20_s, theta, max_depth_error, delta_at_20_s)
+}
+
+#[test]
+fn pitch_control_reaches_the_commanded_pitch_and_holds_the_depth() {
+    // An exact feed-forward, and plants 30 % stiffer and softer than it assumes.
+    for k_r_error in [1.0, 1.3, 0.7] {
+        let (at_20_s, end, depth_error, delta) = pitch_experiment(k_r_error);
+        let deg = |x: f64| x.to_degrees();
+        assert!(
+            (deg(at_20_s) + 20.0).abs() < 0.5,
+            "k_r x{k_r_error}: pitch {} deg after 20 s",
+            deg(at_20_s)
+        );
+        // Nose-down needs the ZMP forward of the centre of buoyancy (the paper: +100 mm).
+        assert!(delta > 0.05, "k_r x{k_r_error}: ZMP shift {delta} m");
+        assert!(
+            deg(end).abs() < 0.5,
+            "k_r x{k_r_error}: back to level: {} deg",
+            deg(end)
+        );
+        // The paper holds the depth within 5 mm on hardware.
+        assert!(
+            depth_error < 5e-3,
+            "k_r x{k_r_error}: depth held within {depth_error} m"
+        );
+    }
 }

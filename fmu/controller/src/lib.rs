@@ -348,6 +348,7 @@ impl Model for UvmsZmp {
                 let s = c.state();
                 w.put_f64(s.time);
                 w.put_f64s(&s.q_cmd);
+                w.put_f64s(&s.null_prev);
                 w.put_f64(s.pitch_integral);
                 w.put_f64s(&s.external_ref);
                 w.put_f64s(&s.external_ref_vel);
@@ -404,6 +405,7 @@ impl Model for UvmsZmp {
         let mut s = c.state();
         s.time = r.get_f64()?;
         r.get_f64s(&mut s.q_cmd)?;
+        r.get_f64s(&mut s.null_prev)?;
         s.pitch_integral = r.get_f64()?;
         r.get_f64s(&mut s.external_ref)?;
         r.get_f64s(&mut s.external_ref_vel)?;

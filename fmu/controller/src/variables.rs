@@ -391,6 +391,34 @@ pub const PARAMS: &[Param] = &[
         "Payload inertia about its own centre of mass, axis body y",
         |c| c.payload.inertia
     ),
+    param!(
+        "qdd_max_1",
+        "rad/s2",
+        "links[0].qdd_max",
+        "Acceleration limit of joint 1 (symmetric)",
+        |c| c.links[0].qdd_max
+    ),
+    param!(
+        "qdd_max_2",
+        "rad/s2",
+        "links[1].qdd_max",
+        "Acceleration limit of joint 2 (symmetric)",
+        |c| c.links[1].qdd_max
+    ),
+    param!(
+        "qdd_max_3",
+        "rad/s2",
+        "links[2].qdd_max",
+        "Acceleration limit of joint 3 (symmetric)",
+        |c| c.links[2].qdd_max
+    ),
+    param!(
+        "task_accel",
+        "m/s2",
+        "controller.task_accel",
+        "Deceleration the task feedback plans with: feedback speed capped at sqrt(2 task_accel |e|)",
+        |c| c.controller.task_accel
+    ),
 ];
 
 /// The parameter a config path belongs to (for error messages in FMI terms).
@@ -404,6 +432,7 @@ pub fn units() -> Vec<Unit> {
         Unit::mechanical("1", 0, 0, 0, 0),
         Unit::mechanical("rad", 0, 0, 0, 1),
         Unit::mechanical("rad/s", 0, 0, -1, 1),
+        Unit::mechanical("rad/s2", 0, 0, -2, 1),
         Unit::mechanical("rad2/s", 0, 0, -1, 2),
         Unit::mechanical("m", 0, 1, 0, 0),
         Unit::mechanical("1/m2", 0, -2, 0, 0),

@@ -8,7 +8,7 @@
 //! modelDescription.xml plus GUID generation ([`xml`]). See `fmu/README.md` for the design.
 //!
 //! Binding a model (the whole per-model crate, besides the model itself):
-//! ```ignore
+//! ```text
 //! #[allow(non_snake_case)]
 //! mod fmi2_exports {
 //!     type Model = crate::MyModel;

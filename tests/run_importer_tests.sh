@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# The importer tests of issue 3, section 5 (called by the README's test command):
+#   1. tests/setup_python.sh (pinned fmpy, libcosimpy, pytest in .venv)
+#   2. cargo xtask fmu -> target/fmu/UvmsZmpController.fmu
+#   3. the C host tests (ASan+UBSan and valgrind) against the trivial reference
+#      FMU (proves the harness) and the controller FMU, plus the compile-time
+#      signature check of the FMU's generated header
+#   4. pytest -q tests/python (fmpy and libcosimpy), last, so its summary line
+#      closes the output.
+# Every stage runs even when an earlier one failed; the exit code is non-zero
+# when any failed.
+set -uo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+root="$(cd "$here/.." && pwd)"
+cd "$root"
+failed=()
+
+bash "$here/setup_python.sh" || { echo "setup_python.sh failed" >&2; exit 1; }
+py="$root/.venv/bin/python"
+
+fmu="$root/target/fmu/UvmsZmpController.fmu"
+echo "== cargo xtask fmu"
+if ! cargo xtask fmu; then failed+=("cargo xtask fmu"); fi
+
+work="$(mktemp -d "${TMPDIR:-/tmp}/uvms-importer-tests.XXXXXX")"
+trap 'rm -rf "$work"' EXIT
+echo "== building the trivial reference FMU"
+if ! bash "$here/reference_fmu/build.sh" "$work" >/dev/null; then failed+=("reference FMU build"); fi
+ref="$work/TrivialReference.fmu"
+
+echo "== C host tests: reference FMU"
+if ! bash "$here/c/run_c_tests.sh" "$ref"; then failed+=("C host tests (reference FMU)"); fi
+
+# the FMU's cbindgen header, wherever fmu/ keeps it
+header="$(find "$root/fmu" -maxdepth 3 -name '*.h' -path '*include*' | sort | head -n1)"
+[[ -n "$header" ]] || header="$(find "$root/fmu" -maxdepth 2 -name '*.h' | sort | head -n1)"
+echo "== C host tests: controller FMU"
+if [[ ! -f "$fmu" ]]; then
+    echo "not ok - $fmu missing"; failed+=("C host tests (controller FMU missing)")
+elif [[ -z "$header" ]]; then
+    echo "not ok - no generated C header found under fmu/"; failed+=("signature check (no header)")
+    bash "$here/c/run_c_tests.sh" "$fmu" || failed+=("C host tests (controller FMU)")
+else
+    bash "$here/c/run_c_tests.sh" "$fmu" --signature-header "$header" || failed+=("C host tests (controller FMU)")
+fi
+
+echo "== pytest (fmpy, libcosimpy)"
+if [[ ${#failed[@]} -gt 0 ]]; then
+    echo "failed before pytest: ${failed[*]}"
+fi
+UVMS_FMU="$fmu" UVMS_REFERENCE_FMU="$ref" \
+    "$py" -m pytest -q -p no:cacheprovider "$here/python"
+rc=$?
+if [[ $rc -ne 0 ]]; then failed+=("pytest"); fi
+if [[ ${#failed[@]} -gt 0 ]]; then
+    echo "importer tests FAILED: ${failed[*]}" >&2
+    exit 1
+fi
