@@ -45,6 +45,11 @@ fn bench(crit: &mut Criterion) {
             })
         });
     }
+    crit.bench_function("forward_kinematics", |b| {
+        let chain = uvms_zmp::kinematics::Chain::<3>::from_config(&Config::default()).unwrap();
+        let q = nalgebra::SVector::from(DEFAULT_Q0);
+        b.iter(|| chain.forward(black_box(&q)))
+    });
     crit.bench_function("rr_advance_1ms_with_outputs", |b| {
         let (mut c, mut inputs) = controller(Mode::RedundancyResolution);
         let start = c.state();

@@ -15,7 +15,7 @@ use core::fmt;
 use nalgebra::{SMatrix, SVector, Vector2};
 
 use crate::config::{Config, ConfigError, Mode, TrajectorySource};
-use crate::kinematics::{body_to_earth, Chain};
+use crate::kinematics::{body_to_earth, Chain, Pose};
 use crate::performance::IndexParams;
 use crate::pitch_control::PitchController;
 use crate::redundancy::{self, Damping, Flags, JointBounds, JointState, Resolution};
@@ -173,6 +173,74 @@ pub struct ControllerState<const N: usize> {
     pub outputs: Outputs<N>,
 }
 
+/// Forward kinematics kept between steps (derived data, not state): the pose and mass moments of
+/// the commanded configuration, computed once when a step ends and used by the outputs and by
+/// the next step, and the pose of the configuration before it, which is what servos that follow
+/// report as measured. Two slots, swapped rather than copied. This saves two of the three
+/// kinematics evaluations of a control cycle; the results are bit-identical to fresh ones.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Poses<const N: usize> {
+    slots: [Kinematics<N>; 2],
+    keys: [[f64; N]; 2],
+    cmd: usize,
+}
+
+/// One configuration's pose and [`Chain::mass_moment`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Kinematics<const N: usize> {
+    pose: Pose<N>,
+    moment: Vector2<f64>,
+    d_moment_x: SVector<f64, N>,
+    d_moment_z: SVector<f64, N>,
+}
+
+impl<const N: usize> Kinematics<N> {
+    fn of(chain: &Chain<N>, q: &[f64; N]) -> Self {
+        let pose = chain.forward(&SVector::from(*q));
+        let (moment, d_moment_x, d_moment_z) = chain.mass_moment(&pose);
+        Kinematics {
+            pose,
+            moment,
+            d_moment_x,
+            d_moment_z,
+        }
+    }
+}
+
+impl<const N: usize> Poses<N> {
+    fn at(chain: &Chain<N>, q: &[f64; N]) -> Self {
+        let k = Kinematics::of(chain, q);
+        Poses {
+            slots: [k; 2],
+            keys: [*q; 2],
+            cmd: 0,
+        }
+    }
+
+    /// The kinematics of the commanded configuration.
+    fn cmd(&self) -> &Kinematics<N> {
+        &self.slots[self.cmd]
+    }
+
+    /// The commanded configuration moved to `q_next`.
+    fn advance(&mut self, chain: &Chain<N>, q_next: &[f64; N]) {
+        let k = 1 - self.cmd;
+        self.slots[k] = Kinematics::of(chain, q_next);
+        self.keys[k] = *q_next;
+        self.cmd = k;
+    }
+
+    /// The EE position of `q` (the measured joints), from a kept pose when `q` is exactly one.
+    fn ee_of(&self, chain: &Chain<N>, q: &[f64; N]) -> Vector2<f64> {
+        for k in 0..2 {
+            if self.keys[k] == *q {
+                return self.slots[k].pose.ee;
+            }
+        }
+        chain.forward(&SVector::from(*q)).ee
+    }
+}
+
 /// What one internal step did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepResult<const N: usize> {
@@ -204,6 +272,9 @@ pub struct Controller<const N: usize> {
     trajectory: Cubic<2>,
     pitch: PitchController,
     state: ControllerState<N>,
+    poses: Poses<N>,
+    /// `(t, reference position at t)` of the last step's end: derived data, like `poses`.
+    last_reference: (f64, Vector2<f64>),
 }
 
 /// The testbed's three-joint controller.
@@ -257,6 +328,8 @@ impl<const N: usize> Controller<N> {
                 external_ref_valid: false,
                 outputs: Outputs::default(),
             },
+            poses: Poses::at(&chain, &[0.0; N]),
+            last_reference: (f64::NAN, Vector2::zeros()),
         })
     }
 
@@ -282,6 +355,7 @@ impl<const N: usize> Controller<N> {
             self.state.q_cmd[i] =
                 inputs.q_meas[i].clamp(self.bounds.q_min[i], self.bounds.q_max[i]);
         }
+        self.poses = Poses::at(&self.chain, &self.state.q_cmd);
         self.state.null_prev = [0.0; N];
         self.pitch.set_integral(0.0);
         self.state.external_ref = inputs.ee_ref;
@@ -376,13 +450,20 @@ impl<const N: usize> Controller<N> {
     pub fn step(&mut self, t: f64, dt: f64, inputs: &Inputs<N>) -> StepResult<N> {
         let t1 = t + dt;
         let q = SVector::from(self.state.q_cmd);
-        let pose = self.chain.forward(&q);
-        let jac = self.chain.ee_jacobian(&pose);
+        let kin = self.poses.cmd();
+        let pose = &kin.pose;
+        let jac = self.chain.ee_jacobian(pose);
         // Discrete closed-loop inverse kinematics: the error is taken now, at t, and the
         // feed-forward is the reference's secant over the step, so that the error decays by
         // (1 - K dt) per step instead of settling at one step of motion, v dt.
-        let (pos_now, _) = self.reference(t);
+        // The internal reference at t is the previous step's at its end (a pure function of
+        // time: kept, not sampled again).
+        let pos_now = match self.last_reference {
+            (t_kept, pos) if t_kept == t && self.source == TrajectorySource::Internal => pos,
+            _ => self.reference(t).0,
+        };
         let (pos_d, vel_ref) = self.reference(t1);
+        self.last_reference = (t1, pos_d);
         let vel_d = match self.source {
             TrajectorySource::Internal => (pos_d - pos_now) / dt,
             TrajectorySource::External => vel_ref,
@@ -395,7 +476,7 @@ impl<const N: usize> Controller<N> {
             _ => {
                 // eq. (16): gamma = -kappa grad Xi, at the commanded configuration, with the
                 // quasi-static ZMP of eq. (11) in the earth frame (measured pitch).
-                let (moment, dx, dz) = self.chain.mass_moment(&pose);
+                let (moment, dx, dz) = (kin.moment, kin.d_moment_x, kin.d_moment_z);
                 let (s, c) = pitch.sin_cos();
                 let x_zmp = quasi_static_x(self.total_mass, c * moment.x + s * moment.y);
                 let dxzmp = (dx * c + dz * s) / self.total_mass;
@@ -447,7 +528,9 @@ impl<const N: usize> Controller<N> {
         for i in 0..N {
             q_next[i] = q_next[i].clamp(self.bounds.q_min[i], self.bounds.q_max[i]);
         }
-        self.state.q_cmd = q_next.into();
+        let q_next: [f64; N] = q_next.into();
+        self.poses.advance(&self.chain, &q_next);
+        self.state.q_cmd = q_next;
         self.state.null_prev = res.null.into();
         self.state.time = t1;
         self.state.pitch_integral = self.pitch.integral();
@@ -475,10 +558,10 @@ impl<const N: usize> Controller<N> {
         let q = &SVector::from(self.state.q_cmd);
         let pos_d = step.ee_des;
         let delta = step.delta;
-        let pose = self.chain.forward(q);
-        let (moment, _, _) = self.chain.mass_moment(&pose);
+        let kin = self.poses.cmd();
+        let (pose, moment) = (&kin.pose, kin.moment);
         let x_zmp = quasi_static_x(self.total_mass, body_to_earth(inputs.pitch_meas, &moment).x);
-        let measured = self.chain.forward(&SVector::from(inputs.q_meas)).ee;
+        let measured = self.poses.ee_of(&self.chain, &inputs.q_meas);
         let (ee_des, ee_error) = match self.mode {
             Mode::PitchControl => {
                 // The x of the EE is free in this mode: report the commanded one as "desired";
@@ -488,7 +571,7 @@ impl<const N: usize> Controller<N> {
             }
             _ => (pos_d, (pos_d - measured).norm()),
         };
-        let sigma_min = redundancy::smallest_singular_value(&self.chain.ee_jacobian(&pose));
+        let sigma_min = redundancy::smallest_singular_value(&self.chain.ee_jacobian(pose));
         Outputs {
             q_cmd: (*q).into(),
             qd_cmd: step.qd.into(),
@@ -519,5 +602,6 @@ impl<const N: usize> Controller<N> {
     pub fn set_state(&mut self, state: &ControllerState<N>) {
         self.state = *state;
         self.pitch.set_integral(state.pitch_integral);
+        self.poses = Poses::at(&self.chain, &self.state.q_cmd);
     }
 }

@@ -13,16 +13,20 @@ pub struct IndexParams<const N: usize> {
     pub q_mid: SVector<f64, N>,
     /// theta_i,int = (max - min) / 2 [rad].
     pub q_half_range: SVector<f64, N>,
+    /// 1 / theta_i,int, kept so that a step divides nothing [1/rad].
+    inv_half_range: SVector<f64, N>,
 }
 
 impl<const N: usize> IndexParams<N> {
     /// From the weights and the joint limits.
     pub fn new(w_zmp: f64, w_limit: [f64; N], q_min: &[f64; N], q_max: &[f64; N]) -> Self {
+        let q_half_range = SVector::from_fn(|i, _| 0.5 * (q_max[i] - q_min[i]));
         IndexParams {
             w_zmp,
             w_limit,
             q_mid: SVector::from_fn(|i, _| 0.5 * (q_max[i] + q_min[i])),
-            q_half_range: SVector::from_fn(|i, _| 0.5 * (q_max[i] - q_min[i])),
+            q_half_range,
+            inv_half_range: q_half_range.map(|h| 1.0 / h),
         }
     }
 
@@ -36,7 +40,7 @@ impl<const N: usize> IndexParams<N> {
     pub fn joint_limit_index(&self, q: &SVector<f64, N>) -> f64 {
         let mut sum = 0.0;
         for i in 0..N {
-            let r = (q[i] - self.q_mid[i]) / self.q_half_range[i];
+            let r = (q[i] - self.q_mid[i]) * self.inv_half_range[i];
             sum += self.w_limit[i] * r * r;
         }
         0.5 * sum
@@ -57,8 +61,8 @@ impl<const N: usize> IndexParams<N> {
     ) -> SVector<f64, N> {
         let mut grad = x_zmp_gradient * (self.w_zmp * (x_zmp - delta_x));
         for i in 0..N {
-            let h = self.q_half_range[i];
-            grad[i] += self.w_limit[i] * (q[i] - self.q_mid[i]) / (h * h);
+            let inv = self.inv_half_range[i];
+            grad[i] += self.w_limit[i] * (q[i] - self.q_mid[i]) * inv * inv;
         }
         grad
     }

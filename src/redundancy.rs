@@ -96,7 +96,9 @@ pub fn smallest_singular_value<const M: usize, const N: usize>(jac: &SMatrix<f64
         2 => {
             let mean = 0.5 * (a[(0, 0)] + a[(1, 1)]);
             let half_diff = 0.5 * (a[(0, 0)] - a[(1, 1)]);
-            mean - half_diff.hypot(a[(0, 1)])
+            // sqrt rather than hypot: the entries are bounded by the squared reach (no
+            // overflow), and hypot costs as much as the rest of this function.
+            mean - (half_diff * half_diff + a[(0, 1)] * a[(0, 1)]).sqrt()
         }
         _ => jacobi_smallest_eigenvalue(a),
     };
@@ -351,13 +353,14 @@ impl<const N: usize> RateBounds<N> {
             lo_from_position: [false; N],
             hi_from_position: [false; N],
         };
+        let inv_dt = 1.0 / dt;
         for i in 0..N {
             let vmax = b.qd_max[i];
             let amax = b.qdd_max[i];
             let to_min = q[i] - b.q_min[i];
             let to_max = b.q_max[i] - q[i];
-            let pos_lo = (-to_min / dt).max(-(2.0 * amax * to_min.max(0.0)).sqrt());
-            let pos_hi = (to_max / dt).min((2.0 * amax * to_max.max(0.0)).sqrt());
+            let pos_lo = (-to_min * inv_dt).max(-(2.0 * amax * to_min.max(0.0)).sqrt());
+            let pos_hi = (to_max * inv_dt).min((2.0 * amax * to_max.max(0.0)).sqrt());
             let (mut lo, mut hi) = (-vmax, vmax);
             if pos_lo > lo {
                 lo = pos_lo;
@@ -558,7 +561,15 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
         let task = held.qd + pinv * residual;
         // The slewed term is projected again so that it stays in the null space of the task.
         let null = match null_term {
-            Some((gamma, slew)) => projector * slew.apply(&(projector * gamma)),
+            Some((gamma, slew)) => {
+                let raw = projector * gamma;
+                let slewed = slew.apply(&raw);
+                if slewed == raw {
+                    raw
+                } else {
+                    projector * slewed
+                }
+            }
             None => SVector::zeros(),
         };
         let qd = task + null;
@@ -569,8 +580,11 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
             if !held.free[i] {
                 continue;
             }
-            let span = (rb.hi[i] - rb.lo[i]).abs().max(1e-12);
-            let excess = (qd[i] - rb.hi[i]).max(rb.lo[i] - qd[i]) / span;
+            let outside = (qd[i] - rb.hi[i]).max(rb.lo[i] - qd[i]);
+            if outside <= 0.0 {
+                continue;
+            }
+            let excess = outside / (rb.hi[i] - rb.lo[i]).abs().max(1e-12);
             if excess > 1e-12 && excess > worst_excess {
                 worst_excess = excess;
                 worst = Some(i);

@@ -89,6 +89,31 @@ impl UvmsZmp {
         })
     }
 
+    /// An output by value reference (the caller checked the range).
+    fn output(&self, vr: u32) -> f64 {
+        let Some(o) = self.outputs() else {
+            // Before initialization ends: commands follow the measurements, the rest is zero.
+            return match vr {
+                100..=102 => self.inputs.q_meas[(vr - 100) as usize],
+                _ => 0.0,
+            };
+        };
+        match vr {
+            100..=102 => o.q_cmd[(vr - 100) as usize],
+            103..=105 => o.qd_cmd[(vr - 103) as usize],
+            VR_X_ZMP => o.x_zmp,
+            VR_XI => o.xi,
+            VR_EE_X => o.ee[0],
+            VR_EE_Z => o.ee[1],
+            VR_EE_X_DES => o.ee_des[0],
+            VR_EE_Z_DES => o.ee_des[1],
+            VR_EE_ERROR => o.ee_error,
+            VR_SIGMA_MIN => o.sigma_min,
+            VR_ZMP_TARGET => o.delta_x,
+            _ => f64::NAN,
+        }
+    }
+
     fn param(vr: u32) -> Option<&'static Param> {
         vr.checked_sub(VR_PARAM_BASE)
             .and_then(|i| PARAMS.get(i as usize))
@@ -224,19 +249,18 @@ impl Model for UvmsZmp {
         let Some(controller) = self.controller.as_mut() else {
             return Err("the controller was not initialized".into());
         };
-        let backup = *controller;
+        // `advance` changes nothing when it refuses an input; the snapshot guards against a
+        // non-finite command, which the core's property tests say cannot happen.
+        let backup = controller.state();
         match controller.advance(t, h, &self.inputs) {
             Ok(out) => {
                 let finite = out.q_cmd.iter().chain(&out.qd_cmd).all(|v| v.is_finite());
                 if !finite {
-                    *controller = backup;
+                    controller.set_state(&backup);
                     return Err("the controller produced a non-finite command; the last valid state is kept".into());
                 }
             }
-            Err(e) => {
-                *controller = backup;
-                return Err(e.to_string());
-            }
+            Err(e) => return Err(e.to_string()),
         }
         self.status_extra = if self.input_refused {
             Flags::INPUT_REFUSED
@@ -249,32 +273,16 @@ impl Model for UvmsZmp {
     }
 
     fn get_real(&self, vr: u32) -> f64 {
+        // Outputs first: they are what a co-simulation reads every step.
+        if (VR_Q_CMD[0]..=VR_ZMP_TARGET).contains(&vr) {
+            return self.output(vr);
+        }
         if let Some(v) = self.input(vr) {
             return v;
         }
-        if let Some(p) = Self::param(vr) {
-            return (p.get)(&self.config);
-        }
-        let Some(o) = self.outputs() else {
-            // Before initialization ends: commands follow the measurements, the rest is zero.
-            return match vr {
-                100..=102 => self.inputs.q_meas[(vr - 100) as usize],
-                _ => 0.0,
-            };
-        };
-        match vr {
-            100..=102 => o.q_cmd[(vr - 100) as usize],
-            103..=105 => o.qd_cmd[(vr - 103) as usize],
-            VR_X_ZMP => o.x_zmp,
-            VR_XI => o.xi,
-            VR_EE_X => o.ee[0],
-            VR_EE_Z => o.ee[1],
-            VR_EE_X_DES => o.ee_des[0],
-            VR_EE_Z_DES => o.ee_des[1],
-            VR_EE_ERROR => o.ee_error,
-            VR_SIGMA_MIN => o.sigma_min,
-            VR_ZMP_TARGET => o.delta_x,
-            _ => f64::NAN,
+        match Self::param(vr) {
+            Some(p) => (p.get)(&self.config),
+            None => f64::NAN,
         }
     }
 

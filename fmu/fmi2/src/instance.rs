@@ -23,10 +23,32 @@ pub(crate) const INSTANCE_MAGIC: u64 = 0x464d_4932_494e_5354; // "FMI2INST"
 pub(crate) const SNAPSHOT_MAGIC: u64 = 0x464d_4932_534e_4150; // "FMI2SNAP"
 pub(crate) const DEAD_MAGIC: u64 = 0xdead_dead_dead_dead;
 
-/// Per base type, value reference -> index into the variable table.
+/// Per base type, value reference -> index into the variable table, and in which phases the
+/// variable may be set (a bit per [`SetPhase`]), so the fmi2SetXXX loop reads one small entry.
 #[derive(Debug, Clone, Default)]
 struct Routing {
-    tables: [Vec<u32>; 4],
+    tables: [Vec<Route>; 4],
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Route {
+    index: u32,
+    settable: u8,
+}
+
+const NO_ROUTE: Route = Route {
+    index: NO_VARIABLE,
+    settable: 0,
+};
+
+const PHASES: [SetPhase; 3] = [
+    SetPhase::BeforeInitialization,
+    SetPhase::Initialization,
+    SetPhase::Stepping,
+];
+
+fn phase_bit(phase: SetPhase) -> u8 {
+    1 << phase as u8
 }
 
 impl Routing {
@@ -36,17 +58,24 @@ impl Routing {
             let t = &mut r.tables[v.ty.base() as usize];
             let vr = v.value_reference as usize;
             if t.len() <= vr {
-                t.resize(vr + 1, NO_VARIABLE);
+                t.resize(vr + 1, NO_ROUTE);
             }
-            t[vr] = i as u32;
+            let settable = PHASES
+                .iter()
+                .filter(|&&p| v.settable_in(p))
+                .fold(0, |m, &p| m | phase_bit(p));
+            t[vr] = Route {
+                index: i as u32,
+                settable,
+            };
         }
         r
     }
 
     #[inline]
-    fn lookup(&self, base: BaseType, vr: u32) -> Option<usize> {
+    fn lookup(&self, base: BaseType, vr: u32) -> Option<Route> {
         match self.tables[base as usize].get(vr as usize) {
-            Some(&i) if i != NO_VARIABLE => Some(i as usize),
+            Some(&r) if r.index != NO_VARIABLE => Some(r),
             _ => None,
         }
     }
@@ -330,14 +359,35 @@ impl<M: Model> Instance<M> {
 
     /// Routes a value reference of `base` to its variable, or logs why not.
     #[inline]
-    fn variable(&self, f: Function, base: BaseType, vr: u32) -> Result<&Variable, fmi2Status> {
+    fn route(&self, f: Function, base: BaseType, vr: u32) -> Result<Route, fmi2Status> {
         match self.routing.lookup(base, vr) {
-            Some(i) => Ok(&self.variables[i]),
-            None => Err(self.refuse(
-                f,
-                format_args!("no {base:?} variable has value reference {vr}"),
-            )),
+            Some(r) => Ok(r),
+            None => Err(self.unknown_value_reference(f, base, vr)),
         }
+    }
+
+    /// A variable refused by fmi2SetXXX in this phase: the cold path of [`Instance::set_values`].
+    #[cold]
+    #[inline(never)]
+    fn not_settable(&self, f: Function, index: u32) -> fmi2Status {
+        let v = &self.variables[index as usize];
+        self.refuse(
+            f,
+            format_args!(
+                "variable '{}' ({:?}, {:?}) cannot be set in state {}",
+                v.name, v.causality, v.variability, self.state
+            ),
+        )
+    }
+
+    /// The cold path of [`Instance::variable`], kept out of the fmi2Get/SetXXX loops.
+    #[cold]
+    #[inline(never)]
+    fn unknown_value_reference(&self, f: Function, base: BaseType, vr: u32) -> fmi2Status {
+        self.refuse(
+            f,
+            format_args!("no {base:?} variable has value reference {vr}"),
+        )
     }
 
     /// The shared loop of every fmi2SetXXX: route, check settability, call the model. A refused
@@ -350,28 +400,39 @@ impl<M: Model> Instance<M> {
         values: &[T],
         mut set: impl FnMut(&mut M, u32, T) -> ModelResult,
     ) -> fmi2Status {
-        let phase = self.set_phase();
+        let phase = phase_bit(self.set_phase());
         let mut status = fmi2OK;
         for (&vr, &value) in vrs.iter().zip(values) {
-            let (name, settable, causality, variability) = match self.variable(f, base, vr) {
-                Ok(v) => (v.name, v.settable_in(phase), v.causality, v.variability),
+            let route = match self.route(f, base, vr) {
+                Ok(r) => r,
                 Err(s) => {
                     status = s;
                     continue;
                 }
             };
-            if !settable {
-                status = self.refuse(
-                    f,
-                    format_args!("variable '{name}' ({causality:?}, {variability:?}) cannot be set in state {}", self.state),
-                );
+            if route.settable & phase == 0 {
+                status = self.not_settable(f, route.index);
                 continue;
             }
             if let Err(e) = set(&mut self.model, vr, value) {
-                status = self.refuse(f, format_args!("'{name}' = {value:?} refused: {e}"));
+                status = self.value_refused(f, route.index, &value, &e);
             }
         }
         status
+    }
+
+    /// A value the model refused: the cold path of [`Instance::set_values`].
+    #[cold]
+    #[inline(never)]
+    fn value_refused(
+        &self,
+        f: Function,
+        index: u32,
+        value: &dyn fmt::Debug,
+        e: &str,
+    ) -> fmi2Status {
+        let name = self.variables[index as usize].name;
+        self.refuse(f, format_args!("'{name}' = {value:?} refused: {e}"))
     }
 
     /// The shared loop of every fmi2GetXXX.
@@ -385,7 +446,7 @@ impl<M: Model> Instance<M> {
     ) -> fmi2Status {
         let mut status = fmi2OK;
         for (&vr, out) in vrs.iter().zip(values) {
-            match self.variable(f, base, vr) {
+            match self.route(f, base, vr) {
                 Ok(_) => *out = get(&self.model, vr),
                 Err(s) => status = s,
             }
