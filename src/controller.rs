@@ -465,7 +465,7 @@ impl<const N: usize> Controller<N> {
         let (pos_d, vel_ref) = self.reference(t1);
         self.last_reference = (t1, pos_d);
         let vel_d = match self.source {
-            TrajectorySource::Internal => (pos_d - pos_now) / dt,
+            TrajectorySource::Internal => (pos_d - pos_now) * (1.0 / dt),
             TrajectorySource::External => vel_ref,
         };
         let pitch = inputs.pitch_meas;
@@ -545,12 +545,15 @@ impl<const N: usize> Controller<N> {
     /// Task feedback `K e`, its speed capped at `sqrt(2 a |e|)` (the speed from which the task
     /// can still brake to zero error at `a`): linear for small errors, no overshoot for large.
     fn feedback<const M: usize>(&self, e: &SVector<f64, M>) -> SVector<f64, M> {
-        let n = e.norm();
-        if n == 0.0 {
-            return *e;
+        // Linear while K |e| <= sqrt(2 a |e|), i.e. K^4 |e|^2 <= (2a)^2: no square root there.
+        let n2 = e.norm_squared();
+        let k2 = self.k_task * self.k_task;
+        let two_a = 2.0 * self.task_accel;
+        if k2 * k2 * n2 <= two_a * two_a {
+            return e * self.k_task;
         }
-        let speed = (self.k_task * n).min((2.0 * self.task_accel * n).sqrt());
-        e * (speed / n)
+        let n = n2.sqrt();
+        e * ((two_a * n).sqrt() / n)
     }
 
     /// The outputs at the commanded configuration (with measured pitch and joints).

@@ -334,6 +334,19 @@ pub fn resolve<const M: usize, const N: usize>(
     }
 }
 
+/// The speed from which a joint brakes to rest within `d` at `amax`, `sqrt(2 amax d)`; infinite
+/// where it cannot bind (farther from the limit than `vmax^2 / (2 amax)`), which spares the
+/// square root on the usual path.
+#[inline]
+fn braking_speed(d: f64, vmax: f64, amax: f64) -> f64 {
+    let two_a_d = 2.0 * amax * d.max(0.0);
+    if two_a_d >= vmax * vmax {
+        f64::INFINITY
+    } else {
+        two_a_d.sqrt()
+    }
+}
+
 /// Rate bounds of one step, and for each side whether it comes from a position limit.
 struct RateBounds<const N: usize> {
     lo: SVector<f64, N>,
@@ -359,8 +372,8 @@ impl<const N: usize> RateBounds<N> {
             let amax = b.qdd_max[i];
             let to_min = q[i] - b.q_min[i];
             let to_max = b.q_max[i] - q[i];
-            let pos_lo = (-to_min * inv_dt).max(-(2.0 * amax * to_min.max(0.0)).sqrt());
-            let pos_hi = (to_max * inv_dt).min((2.0 * amax * to_max.max(0.0)).sqrt());
+            let pos_lo = (-to_min * inv_dt).max(-braking_speed(to_min, vmax, amax));
+            let pos_hi = (to_max * inv_dt).min(braking_speed(to_max, vmax, amax));
             let (mut lo, mut hi) = (-vmax, vmax);
             if pos_lo > lo {
                 lo = pos_lo;
