@@ -50,6 +50,45 @@ fn bench(crit: &mut Criterion) {
         let q = nalgebra::SVector::from(DEFAULT_Q0);
         b.iter(|| chain.forward(black_box(&q)))
     });
+    crit.bench_function("resolve_2x3", |b| {
+        use uvms_zmp::redundancy::{resolve, Damping, JointBounds, JointState};
+        let config = Config::default();
+        let chain = uvms_zmp::kinematics::Chain::<3>::from_config(&config).unwrap();
+        let q = nalgebra::SVector::from(DEFAULT_Q0);
+        let jac = chain.ee_jacobian(&chain.forward(&q));
+        let bounds = JointBounds {
+            q_min: nalgebra::SVector::from_fn(|i, _| config.links[i].q_min),
+            q_max: nalgebra::SVector::from_fn(|i, _| config.links[i].q_max),
+            qd_max: nalgebra::SVector::from_fn(|i, _| config.links[i].qd_max),
+            qdd_max: nalgebra::SVector::from_fn(|i, _| config.links[i].qdd_max),
+        };
+        let damping = Damping {
+            sigma_threshold: 0.04,
+            lambda_max: 0.04,
+        };
+        let v = nalgebra::Vector2::new(0.02, 0.0);
+        let gamma = nalgebra::SVector::from([0.3, -0.2, 0.1]);
+        let joints = JointState {
+            q,
+            dt: 1e-3,
+            null_prev: nalgebra::SVector::from([0.3, -0.2, 0.1]),
+        };
+        b.iter(|| {
+            resolve(
+                black_box(&jac),
+                black_box(&v),
+                black_box(&gamma),
+                black_box(&joints),
+                &bounds,
+                &damping,
+            )
+        })
+    });
+    crit.bench_function("mass_moment", |b| {
+        let chain = uvms_zmp::kinematics::Chain::<3>::from_config(&Config::default()).unwrap();
+        let pose = chain.forward(&nalgebra::SVector::from(DEFAULT_Q0));
+        b.iter(|| chain.mass_moment(black_box(&pose)))
+    });
     crit.bench_function("rr_advance_1ms_with_outputs", |b| {
         let (mut c, mut inputs) = controller(Mode::RedundancyResolution);
         let start = c.state();

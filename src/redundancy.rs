@@ -89,7 +89,11 @@ pub struct Resolution<const N: usize> {
 /// Smallest singular value of `J` (M <= N): the square root of the smallest eigenvalue of the
 /// symmetric `J J^T`, in closed form for M <= 2 and by cyclic Jacobi rotations above.
 pub fn smallest_singular_value<const M: usize, const N: usize>(jac: &SMatrix<f64, M, N>) -> f64 {
-    let a = jac * jac.transpose();
+    smallest_singular_value_of_gram(&(jac * jac.transpose()))
+}
+
+/// [`smallest_singular_value`] from the Gram matrix `J J^T`, which the pseudo-inverse needs too.
+fn smallest_singular_value_of_gram<const M: usize>(a: &SMatrix<f64, M, M>) -> f64 {
     let lambda_min = match M {
         0 => 0.0,
         1 => a[(0, 0)],
@@ -100,7 +104,7 @@ pub fn smallest_singular_value<const M: usize, const N: usize>(jac: &SMatrix<f64
             // overflow), and hypot costs as much as the rest of this function.
             mean - (half_diff * half_diff + a[(0, 1)] * a[(0, 1)]).sqrt()
         }
-        _ => jacobi_smallest_eigenvalue(a),
+        _ => jacobi_smallest_eigenvalue(*a),
     };
     lambda_min.max(0.0).sqrt()
 }
@@ -158,28 +162,52 @@ pub fn damped_pseudo_inverse<const M: usize, const N: usize>(
     jac: &SMatrix<f64, M, N>,
     lambda_squared: f64,
 ) -> SMatrix<f64, N, M> {
-    let jt = jac.transpose();
-    let mut a = jac * jt;
+    damped_pseudo_inverse_with_gram(jac, &(jac * jac.transpose()), lambda_squared)
+}
+
+/// [`damped_pseudo_inverse`] given the Gram matrix `J J^T`.
+fn damped_pseudo_inverse_with_gram<const M: usize, const N: usize>(
+    jac: &SMatrix<f64, M, N>,
+    gram: &SMatrix<f64, M, M>,
+    lambda_squared: f64,
+) -> SMatrix<f64, N, M> {
+    let mut a = *gram;
     for i in 0..M {
         a[(i, i)] += lambda_squared;
     }
-    // Closed-form inverses for M <= 3 (nalgebra's try_inverse); a singular or non-finite result
-    // gets a tiny regularisation, then zero (no task motion) as the last resort.
-    let finite = |m: &SMatrix<f64, M, M>| m.iter().all(|x| x.is_finite());
-    let inv = match a.try_inverse().filter(finite) {
-        Some(inv) => inv,
-        None => {
-            let scale = a.trace().abs().max(1.0);
-            let mut b = a;
-            for i in 0..M {
-                b[(i, i)] += 1e-12 * scale;
-            }
-            b.try_inverse()
-                .filter(finite)
-                .unwrap_or_else(SMatrix::<f64, M, M>::zeros)
+    // Closed-form inverses (by hand for the usual M = 2, nalgebra's try_inverse otherwise); a
+    // singular or non-finite result gets a tiny regularisation, then zero (no task motion) as
+    // the last resort.
+    let inv = symmetric_inverse(&a).unwrap_or_else(|| {
+        let scale = a.trace().abs().max(1.0);
+        let mut b = a;
+        for i in 0..M {
+            b[(i, i)] += 1e-12 * scale;
         }
-    };
-    jt * inv
+        symmetric_inverse(&b).unwrap_or_else(SMatrix::<f64, M, M>::zeros)
+    });
+    jac.transpose() * inv
+}
+
+/// The inverse of a symmetric positive (semi-)definite matrix, if it is finite.
+#[inline]
+fn symmetric_inverse<const M: usize>(a: &SMatrix<f64, M, M>) -> Option<SMatrix<f64, M, M>> {
+    if M == 2 {
+        let det = a[(0, 0)] * a[(1, 1)] - a[(0, 1)] * a[(1, 0)];
+        // NaN-safe: a NaN determinant fails the test.
+        let usable = det > 0.0 && det.is_finite();
+        if !usable {
+            return None;
+        }
+        let inv_det = 1.0 / det;
+        let mut inv = SMatrix::<f64, M, M>::zeros();
+        inv[(0, 0)] = a[(1, 1)] * inv_det;
+        inv[(1, 1)] = a[(0, 0)] * inv_det;
+        inv[(0, 1)] = -a[(0, 1)] * inv_det;
+        inv[(1, 0)] = -a[(1, 0)] * inv_det;
+        return Some(inv);
+    }
+    a.try_inverse().filter(|m| m.iter().all(|x| x.is_finite()))
 }
 
 /// Pseudo-inverse solution, eq. (17), with damping and limits: `qd = J# v`.
@@ -229,7 +257,9 @@ pub fn resolve<const M: usize, const N: usize>(
         prev: joints.null_prev,
         step: bounds.qdd_max * joints.dt,
     };
-    let sigma_min = smallest_singular_value(jac);
+    let gram = jac * jac.transpose();
+    let sigma_min = smallest_singular_value_of_gram(&gram);
+    let full = Full { gram, sigma_min };
     let mut flags = Flags::default();
     if damping.lambda_squared(sigma_min) > 0.0 {
         flags.set(Flags::DAMPING_ACTIVE);
@@ -244,7 +274,7 @@ pub fn resolve<const M: usize, const N: usize>(
         Some((gamma, &slew)),
         &rb,
         damping,
-        sigma_min,
+        &full,
         &mut held,
         true,
     ) {
@@ -280,7 +310,7 @@ pub fn resolve<const M: usize, const N: usize>(
     // Phase 1b: the task alone, holding joints at any bound it needs, then as much of the
     // null-space term of the free joints as fits.
     if let Outcome::Solved(sol) =
-        saturate_in_null_space(jac, v, None, &rb, damping, sigma_min, &mut held, false)
+        saturate_in_null_space(jac, v, None, &rb, damping, &full, &mut held, false)
     {
         flags.0 |= sol.flags.0;
         let null = sol.projector * slew.apply(&(sol.projector * gamma));
@@ -306,7 +336,7 @@ pub fn resolve<const M: usize, const N: usize>(
     // direction of the task motion. (s = 0 always fits unless a joint is outside its limits and
     // must return, which the clamp below does.)
     flags.set(Flags::TASK_INFEASIBLE);
-    let pinv = damped_pseudo_inverse(jac, damping.lambda_squared(sigma_min));
+    let pinv = damped_pseudo_inverse_with_gram(jac, &full.gram, damping.lambda_squared(sigma_min));
     let task = pinv * v;
     let (s, binding) = match FitWindow::new(&SVector::zeros(), &task, &rb) {
         Some(w) if w.lo <= 1.0 && w.hi >= 0.0 => {
@@ -334,17 +364,27 @@ pub fn resolve<const M: usize, const N: usize>(
     }
 }
 
-/// The speed from which a joint brakes to rest within `d` at `amax`, `sqrt(2 amax d)`; infinite
-/// where it cannot bind (farther from the limit than `vmax^2 / (2 amax)`), which spares the
-/// square root on the usual path.
+/// The rate bound towards a limit `d` away (`d` may be negative: beyond it): the speed limit, or
+/// reaching the limit within the step, `d / dt`, or braking in time for it, `sqrt(2 amax d)`,
+/// whichever is tightest, and whether a position term set it. The square root is only taken
+/// closer to the limit than `vmax^2 / (2 amax)`, where it can bind.
 #[inline]
-fn braking_speed(d: f64, vmax: f64, amax: f64) -> f64 {
-    let two_a_d = 2.0 * amax * d.max(0.0);
-    if two_a_d >= vmax * vmax {
-        f64::INFINITY
-    } else {
-        two_a_d.sqrt()
+fn tighter(speed: f64, d: f64, inv_dt: f64, vmax: f64, amax: f64) -> (f64, bool) {
+    let (mut bound, mut from_position) = (speed, false);
+    let within_step = d * inv_dt;
+    if within_step < bound {
+        bound = within_step;
+        from_position = true;
     }
+    let two_a_d = 2.0 * amax * d;
+    if two_a_d < vmax * vmax {
+        let braking = if two_a_d > 0.0 { two_a_d.sqrt() } else { 0.0 };
+        if braking < bound {
+            bound = braking;
+            from_position = true;
+        }
+    }
+    (bound, from_position)
 }
 
 /// Rate bounds of one step, and for each side whether it comes from a position limit.
@@ -370,19 +410,11 @@ impl<const N: usize> RateBounds<N> {
         for i in 0..N {
             let vmax = b.qd_max[i];
             let amax = b.qdd_max[i];
-            let to_min = q[i] - b.q_min[i];
-            let to_max = b.q_max[i] - q[i];
-            let pos_lo = (-to_min * inv_dt).max(-braking_speed(to_min, vmax, amax));
-            let pos_hi = (to_max * inv_dt).min(braking_speed(to_max, vmax, amax));
-            let (mut lo, mut hi) = (-vmax, vmax);
-            if pos_lo > lo {
-                lo = pos_lo;
-                r.lo_from_position[i] = true;
-            }
-            if pos_hi < hi {
-                hi = pos_hi;
-                r.hi_from_position[i] = true;
-            }
+            // Plain comparisons rather than f64::min/max: the values are finite, and this runs
+            // every step.
+            let (hi, hi_pos) = tighter(vmax, b.q_max[i] - q[i], inv_dt, vmax, amax);
+            let (neg_lo, lo_pos) = tighter(vmax, q[i] - b.q_min[i], inv_dt, vmax, amax);
+            let (mut lo, mut hi) = (-neg_lo, hi);
             if lo > hi {
                 // Outside a limit by more than one step at full speed: return at full speed.
                 let back = if q[i] < b.q_min[i] { vmax } else { -vmax };
@@ -391,6 +423,8 @@ impl<const N: usize> RateBounds<N> {
             }
             r.lo[i] = lo;
             r.hi[i] = hi;
+            r.lo_from_position[i] = lo_pos;
+            r.hi_from_position[i] = hi_pos;
         }
         r
     }
@@ -424,7 +458,16 @@ struct Slew<const N: usize> {
 impl<const N: usize> Slew<N> {
     fn apply(&self, null: &SVector<f64, N>) -> SVector<f64, N> {
         SVector::from_fn(|i, _| {
-            null[i].clamp(self.prev[i] - self.step[i], self.prev[i] + self.step[i])
+            let (lo, hi) = (self.prev[i] - self.step[i], self.prev[i] + self.step[i]);
+            // Plain comparisons: f64::clamp asserts lo <= hi on every call.
+            let x = null[i];
+            if x < lo {
+                lo
+            } else if x > hi {
+                hi
+            } else {
+                x
+            }
         })
     }
 }
@@ -437,6 +480,12 @@ struct Saturated<const N: usize> {
     /// The null-space projector of the free joints, `W - (J W)# (J W)`.
     projector: SMatrix<f64, N, N>,
     flags: Flags,
+}
+
+/// The full Jacobian's Gram matrix `J J^T` and smallest singular value, computed once per step.
+struct Full<const M: usize> {
+    gram: SMatrix<f64, M, M>,
+    sigma_min: f64,
 }
 
 /// The joints held at a bound, and at which rate.
@@ -547,7 +596,7 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
     null_term: Option<(&SVector<f64, N>, &Slew<N>)>,
     rb: &RateBounds<N>,
     damping: &Damping,
-    sigma_full: f64,
+    full: &Full<M>,
     held: &mut Held<N>,
     position_only: bool,
 ) -> Outcome<N> {
@@ -563,12 +612,13 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
                 jw.column_mut(i).fill(0.0);
             }
         }
-        let sigma_w = if n_free == N {
-            sigma_full
+        let (gram, sigma_w) = if n_free == N {
+            (full.gram, full.sigma_min)
         } else {
-            smallest_singular_value(&jw)
+            let gram = jw * jw.transpose();
+            (gram, smallest_singular_value_of_gram(&gram))
         };
-        let pinv = damped_pseudo_inverse(&jw, damping.lambda_squared(sigma_w));
+        let pinv = damped_pseudo_inverse_with_gram(&jw, &gram, damping.lambda_squared(sigma_w));
         let residual = v - jac * held.qd;
         let projector = w - pinv * jw;
         let task = held.qd + pinv * residual;
@@ -593,10 +643,11 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
             if !held.free[i] {
                 continue;
             }
-            let outside = (qd[i] - rb.hi[i]).max(rb.lo[i] - qd[i]);
-            if outside <= 0.0 {
+            let (over, under) = (qd[i] - rb.hi[i], rb.lo[i] - qd[i]);
+            if over <= 0.0 && under <= 0.0 {
                 continue;
             }
+            let outside = if over > under { over } else { under };
             let excess = outside / (rb.hi[i] - rb.lo[i]).abs().max(1e-12);
             if excess > 1e-12 && excess > worst_excess {
                 worst_excess = excess;
