@@ -20,6 +20,7 @@ use crate::performance::IndexParams;
 use crate::pitch_control::PitchController;
 use crate::redundancy::{self, Damping, Flags, JointBounds, JointState, Resolution};
 use crate::trajectory::Cubic;
+use crate::trig::sin_cos;
 use crate::zmp::quasi_static_x;
 
 /// Measurements and references, as the FMU's inputs.
@@ -477,7 +478,7 @@ impl<const N: usize> Controller<N> {
                 // eq. (16): gamma = -kappa grad Xi, at the commanded configuration, with the
                 // quasi-static ZMP of eq. (11) in the earth frame (measured pitch).
                 let (moment, dx, dz) = (kin.moment, kin.d_moment_x, kin.d_moment_z);
-                let (s, c) = pitch.sin_cos();
+                let (s, c) = sin_cos(pitch);
                 let x_zmp = quasi_static_x(self.total_mass, c * moment.x + s * moment.y);
                 let dxzmp = (dx * c + dz * s) / self.total_mass;
                 if self.mode == Mode::PitchControl {
@@ -511,7 +512,7 @@ impl<const N: usize> Controller<N> {
                 // Depth task in the earth frame: the reference's z is the EE depth below the
                 // floater's CG, z_E = -sin(theta) x_b + cos(theta) z_b. The floater's own pitch
                 // rate moves z_E by -theta' x_E; the joints cancel it (feed-forward).
-                let (s, c) = pitch.sin_cos();
+                let (s, c) = sin_cos(pitch);
                 let ee_earth = body_to_earth(pitch, &pose.ee);
                 let mut j1 = SMatrix::<f64, 1, N>::zeros();
                 for k in 0..N {

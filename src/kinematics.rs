@@ -13,6 +13,7 @@
 use nalgebra::{SMatrix, SVector, Vector2};
 
 use crate::config::{Config, ConfigError};
+use crate::trig::sin_cos;
 
 /// One link's geometry and mass, as the kinematics and the ZMP need them.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,7 +65,7 @@ impl<const N: usize> Pose<N> {
         let mut out = *self;
         for i in 0..N {
             out.phi[i] += pitch;
-            let (s, c) = out.phi[i].sin_cos();
+            let (s, c) = sin_cos(out.phi[i]);
             out.sin[i] = s;
             out.cos[i] = c;
             out.joints[i] = body_to_earth(pitch, &self.joints[i]);
@@ -78,7 +79,7 @@ impl<const N: usize> Pose<N> {
 /// Rotation of the body frame into the earth frame by the pitch, on `(x, z)` vectors.
 #[inline]
 pub fn body_to_earth(pitch: f64, p: &Vector2<f64>) -> Vector2<f64> {
-    let (s, c) = pitch.sin_cos();
+    let (s, c) = sin_cos(pitch);
     Vector2::new(c * p.x + s * p.y, -s * p.x + c * p.y)
 }
 
@@ -119,7 +120,7 @@ impl<const N: usize> Chain<N> {
         let mut acc = 0.0;
         for i in 0..N {
             acc += q[i];
-            let (s, c) = acc.sin_cos();
+            let (s, c) = sin_cos(acc);
             phi[i] = acc;
             sin[i] = s;
             cos[i] = c;
@@ -322,7 +323,7 @@ fn earth_motion(
     phid: f64,
     phidd: f64,
 ) -> PointMotion {
-    let (s, c) = theta.sin_cos();
+    let (s, c) = sin_cos(theta);
     let r = |x: &Vector2<f64>| Vector2::new(c * x.x + s * x.y, -s * x.x + c * x.y);
     // dR/dtheta applied to x
     let dr = |x: &Vector2<f64>| Vector2::new(-s * x.x + c * x.y, -c * x.x - s * x.y);

@@ -20,6 +20,7 @@ pub mod pitch_control;
 pub mod redundancy;
 pub mod simulation;
 pub mod trajectory;
+pub mod trig;
 pub mod zmp;
 
 pub use config::{Config, ConfigError, Mode};
