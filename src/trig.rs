@@ -17,7 +17,9 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
         // Exact, sign of zero kept; frequent for the pitch of a level floater.
         return (x, 1.0);
     }
-    if !(x.abs() <= 1.0e5) {
+    // NaN-safe: NaN fails `in_range` too.
+    let in_range = x.abs() <= 1.0e5;
+    if !in_range {
         return x.sin_cos();
     }
     // Round x * 2/pi to the nearest integer without a libm call: adding 1.5 * 2^52 leaves the
