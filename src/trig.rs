@@ -25,12 +25,11 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     // Round x * 2/pi to the nearest integer without a libm call: adding 1.5 * 2^52 leaves the
     // integer in the low mantissa bits (valid for |x * 2/pi| < 2^51).
     const ROUNDER: f64 = 6_755_399_441_055_744.0;
-    const FRAC_2_PI: f64 = 0.636_619_772_367_581_4;
     // pi/2 = PIO2_1 + PIO2_2 + PIO2_3; the first two have 33 significant bits.
     const PIO2_1: f64 = 1.570_796_326_734_125_6;
     const PIO2_2: f64 = 6.077_100_506_303_966e-11;
     const PIO2_3: f64 = 2.022_266_248_795_950_6e-21;
-    let t = x * FRAC_2_PI + ROUNDER;
+    let t = x * std::f64::consts::FRAC_2_PI + ROUNDER;
     let quadrant = t.to_bits() & 3;
     let k = t - ROUNDER;
     let r = ((x - k * PIO2_1) - k * PIO2_2) - k * PIO2_3;
