@@ -255,6 +255,91 @@ pub struct StepResult<const N: usize> {
     pub flags: Flags,
 }
 
+impl<const N: usize> ControllerState<N> {
+    /// The state as a flat list of numbers, in a fixed order (flags as 0/1 and the status bits
+    /// as an exact integer), for hosts that save it: the FMU's serialized state, a log. The one
+    /// place that knows the layout; [`ControllerState::from_words`] reads it back.
+    pub fn to_words(&self, mut put: impl FnMut(f64)) {
+        let o = &self.outputs;
+        put(self.time);
+        self.q_cmd.iter().for_each(|&x| put(x));
+        self.null_prev.iter().for_each(|&x| put(x));
+        put(self.pitch_integral);
+        self.external_ref.iter().for_each(|&x| put(x));
+        self.external_ref_vel.iter().for_each(|&x| put(x));
+        put(if self.external_ref_valid { 1.0 } else { 0.0 });
+        o.q_cmd.iter().for_each(|&x| put(x));
+        o.qd_cmd.iter().for_each(|&x| put(x));
+        for x in [
+            o.x_zmp,
+            o.xi,
+            o.delta_x,
+            o.ee[0],
+            o.ee[1],
+            o.ee_des[0],
+            o.ee_des[1],
+        ] {
+            put(x);
+        }
+        put(o.ee_error);
+        put(o.sigma_min);
+        put(f64::from(o.status));
+    }
+
+    /// Reads what [`ControllerState::to_words`] wrote; `None` if `next` runs out or a flag or
+    /// the status is not what `to_words` writes.
+    pub fn from_words(mut next: impl FnMut() -> Option<f64>) -> Option<Self> {
+        let array = |n: &mut dyn FnMut() -> Option<f64>, out: &mut [f64]| {
+            for x in out.iter_mut() {
+                *x = n()?;
+            }
+            Some(())
+        };
+        let mut s = ControllerState {
+            time: next()?,
+            q_cmd: [0.0; N],
+            null_prev: [0.0; N],
+            pitch_integral: 0.0,
+            external_ref: [0.0; 2],
+            external_ref_vel: [0.0; 2],
+            external_ref_valid: false,
+            outputs: Outputs::default(),
+        };
+        array(&mut next, &mut s.q_cmd)?;
+        array(&mut next, &mut s.null_prev)?;
+        s.pitch_integral = next()?;
+        array(&mut next, &mut s.external_ref)?;
+        array(&mut next, &mut s.external_ref_vel)?;
+        s.external_ref_valid = match next()? {
+            0.0 => false,
+            1.0 => true,
+            _ => return None,
+        };
+        let o = &mut s.outputs;
+        array(&mut next, &mut o.q_cmd)?;
+        array(&mut next, &mut o.qd_cmd)?;
+        let mut m = [0.0; 9];
+        array(&mut next, &mut m)?;
+        [
+            o.x_zmp,
+            o.xi,
+            o.delta_x,
+            o.ee[0],
+            o.ee[1],
+            o.ee_des[0],
+            o.ee_des[1],
+            o.ee_error,
+            o.sigma_min,
+        ] = m;
+        let status = next()?;
+        if !(0.0..=f64::from(u32::MAX)).contains(&status) || status.fract() != 0.0 {
+            return None;
+        }
+        o.status = status as u32;
+        Some(s)
+    }
+}
+
 /// The controller of one N-joint testbed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Controller<const N: usize> {

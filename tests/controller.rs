@@ -254,3 +254,42 @@ fn pitch_control_reaches_the_commanded_pitch_and_holds_the_depth() {
         );
     }
 }
+
+#[test]
+fn state_words_round_trip_and_refuse_garbage() {
+    let (mut c, mut inputs) = started(Mode::RedundancyResolution);
+    inputs.pitch_ref = 0.1;
+    for k in 0..700 {
+        inputs.q_meas = c.last_outputs().q_cmd;
+        c.advance(k as f64 * 1e-3, 1e-3, &inputs).unwrap();
+    }
+    let state = c.state();
+    let mut words = Vec::new();
+    state.to_words(|x| words.push(x));
+    let mut it = words.iter().copied();
+    assert_eq!(
+        uvms_zmp::controller::ControllerState::<3>::from_words(|| it.next()),
+        Some(state)
+    );
+    // Truncated.
+    let mut it = words[..words.len() - 1].iter().copied();
+    assert_eq!(
+        uvms_zmp::controller::ControllerState::<3>::from_words(|| it.next()),
+        None
+    );
+    // A flag that is not 0 or 1, and a status that is not an integer.
+    let flag_at = 1 + 3 + 3 + 1 + 2 + 2;
+    for (index, value) in [
+        (flag_at, 0.5),
+        (words.len() - 1, 1.5),
+        (words.len() - 1, -1.0),
+    ] {
+        let mut bad = words.clone();
+        bad[index] = value;
+        let mut it = bad.iter().copied();
+        assert_eq!(
+            uvms_zmp::controller::ControllerState::<3>::from_words(|| it.next()),
+            None
+        );
+    }
+}

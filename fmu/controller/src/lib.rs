@@ -23,7 +23,7 @@ use fmi2_export::{
     StateError, StateReader, StateWriter, StepEnd,
 };
 use uvms_zmp::config::{Config, ConfigError};
-use uvms_zmp::controller::{Inputs, Outputs, TestbedController};
+use uvms_zmp::controller::{ControllerState, Inputs, Outputs, TestbedController};
 use uvms_zmp::redundancy::Flags;
 
 use variables::*;
@@ -353,29 +353,7 @@ impl Model for UvmsZmp {
             None => w.put_bool(false),
             Some(c) => {
                 w.put_bool(true);
-                let s = c.state();
-                w.put_f64(s.time);
-                w.put_f64s(&s.q_cmd);
-                w.put_f64s(&s.null_prev);
-                w.put_f64(s.pitch_integral);
-                w.put_f64s(&s.external_ref);
-                w.put_f64s(&s.external_ref_vel);
-                w.put_bool(s.external_ref_valid);
-                let o = &s.outputs;
-                w.put_f64s(&o.q_cmd);
-                w.put_f64s(&o.qd_cmd);
-                w.put_f64s(&[
-                    o.x_zmp,
-                    o.xi,
-                    o.delta_x,
-                    o.ee[0],
-                    o.ee[1],
-                    o.ee_des[0],
-                    o.ee_des[1],
-                    o.ee_error,
-                    o.sigma_min,
-                ]);
-                w.put_u32(o.status);
+                c.state().to_words(|x| w.put_f64(x));
             }
         }
     }
@@ -410,31 +388,23 @@ impl Model for UvmsZmp {
             return Ok(());
         }
         let mut c = TestbedController::new(&self.config).map_err(|e| invalid(describe(&e)))?;
-        let mut s = c.state();
-        s.time = r.get_f64()?;
-        r.get_f64s(&mut s.q_cmd)?;
-        r.get_f64s(&mut s.null_prev)?;
-        s.pitch_integral = r.get_f64()?;
-        r.get_f64s(&mut s.external_ref)?;
-        r.get_f64s(&mut s.external_ref_vel)?;
-        s.external_ref_valid = r.get_bool()?;
-        let o = &mut s.outputs;
-        r.get_f64s(&mut o.q_cmd)?;
-        r.get_f64s(&mut o.qd_cmd)?;
-        let mut m = [0.0; 9];
-        r.get_f64s(&mut m)?;
-        [
-            o.x_zmp,
-            o.xi,
-            o.delta_x,
-            o.ee[0],
-            o.ee[1],
-            o.ee_des[0],
-            o.ee_des[1],
-            o.ee_error,
-            o.sigma_min,
-        ] = m;
-        o.status = r.get_u32()?;
+        let mut read_error = None;
+        let s = ControllerState::from_words(|| match r.get_f64() {
+            Ok(x) => Some(x),
+            Err(e) => {
+                read_error = Some(e);
+                None
+            }
+        });
+        let s = match (s, read_error) {
+            (Some(s), _) => s,
+            (None, Some(e)) => return Err(e),
+            (None, None) => {
+                return Err(invalid(
+                    "controller state: a flag or the status is out of range".into(),
+                ))
+            }
+        };
         c.set_state(&s);
         self.controller = Some(c);
         Ok(())
