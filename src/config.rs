@@ -3,7 +3,7 @@
 //! Every field has a default: the paper's Table 1 where the paper gives a value, and a documented
 //! choice where it does not (see `docs/conventions.md` and `config/testbed.toml`). A TOML file only
 //! needs the keys it changes. Unknown keys are refused by serde; values are checked by
-//! [`Config::validate`], whose error names the field (`links[1].mass`).
+//! [`Config::validate`], whose error names the field (`links\[1\].mass`).
 //!
 //! Units are SI throughout: metres, kilograms, radians, seconds.
 
@@ -19,7 +19,7 @@ pub enum ConfigError {
     /// A value is out of its domain.
     #[error("config field `{field}`: {reason}")]
     Invalid {
-        /// Dotted path of the field, e.g. `links[1].mass`.
+        /// Dotted path of the field, e.g. `links\[1\].mass`.
         field: String,
         /// What is wrong with it.
         reason: String,
@@ -39,13 +39,13 @@ impl ConfigError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Floater {
-    /// Length along body x [m] (Table 1: 1 m).
+    /// Length along body x \[m\] (Table 1: 1 m).
     pub length: f64,
-    /// Height along body z [m] (Table 1: 0.2 m).
+    /// Height along body z \[m\] (Table 1: 0.2 m).
     pub height: f64,
-    /// Width along body y [m] (Table 1: 0.3 m).
+    /// Width along body y \[m\] (Table 1: 0.3 m).
     pub width: f64,
-    /// Mass [kg] (Table 1: 5 kg).
+    /// Mass \[kg\] (Table 1: 5 kg).
     pub mass: f64,
 }
 
@@ -60,13 +60,13 @@ impl Default for Floater {
     }
 }
 
-/// Where the first joint sits on the floater, in the body frame (x forward, z down) [m].
+/// Where the first joint sits on the floater, in the body frame (x forward, z down) \[m\].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Mount {
-    /// Body x of joint 1 [m]. Default 0: under the floater's centre of gravity.
+    /// Body x of joint 1 \[m\]. Default 0: under the floater's centre of gravity.
     pub x: f64,
-    /// Body z of joint 1 [m]. Default 0.1: the bottom face of the 0.2 m high floater.
+    /// Body z of joint 1 \[m\]. Default 0.1: the bottom face of the 0.2 m high floater.
     pub z: f64,
 }
 
@@ -80,23 +80,23 @@ impl Default for Mount {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LinkConfig {
-    /// Joint axis to next joint axis (or to the EE for the last link) [m].
+    /// Joint axis to next joint axis (or to the EE for the last link) \[m\].
     pub length: f64,
-    /// Mass [kg].
+    /// Mass \[kg\].
     pub mass: f64,
-    /// Distance of the link's centre of mass from its proximal joint along the link [m].
+    /// Distance of the link's centre of mass from its proximal joint along the link \[m\].
     /// `None`: half the length (a uniform rod).
     pub com: Option<f64>,
-    /// Moment of inertia about the link's centre of mass, axis = body y [kg m^2].
+    /// Moment of inertia about the link's centre of mass, axis = body y \[kg m^2\].
     /// `None`: a uniform rod, `mass * length^2 / 12`.
     pub inertia: Option<f64>,
-    /// Lower joint limit [rad].
+    /// Lower joint limit \[rad\].
     pub q_min: f64,
-    /// Upper joint limit [rad].
+    /// Upper joint limit \[rad\].
     pub q_max: f64,
-    /// Joint speed limit, symmetric [rad/s].
+    /// Joint speed limit, symmetric \[rad/s\].
     pub qd_max: f64,
-    /// Joint acceleration limit, symmetric [rad/s^2] (the paper has none: without it the
+    /// Joint acceleration limit, symmetric \[rad/s^2\] (the paper has none: without it the
     /// null-space motion starts with a step in joint speed).
     pub qdd_max: f64,
 }
@@ -133,9 +133,9 @@ impl LinkConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct Payload {
-    /// Mass [kg], lumped at the EE point. Default 0 (the paper's tests carry none).
+    /// Mass \[kg\], lumped at the EE point. Default 0 (the paper's tests carry none).
     pub mass: f64,
-    /// Inertia about its own centre of mass, axis = body y [kg m^2]. Default 0.
+    /// Inertia about its own centre of mass, axis = body y \[kg m^2\]. Default 0.
     pub inertia: f64,
 }
 
@@ -181,23 +181,23 @@ pub struct ControllerConfig {
     pub mode: Mode,
     /// Gradient gain kappa of eq. (16) [1/s per unit of index gradient].
     pub kappa: f64,
-    /// Weight W_p1 of the ZMP term, eqs. (13), (15) [1/m^2].
+    /// Weight W_p1 of the ZMP term, eqs. (13), (15) \[1/m^2\].
     pub w_zmp: f64,
-    /// Weights W_p2,i of the joint-limit term, eqs. (14), (15) [1].
+    /// Weights W_p2,i of the joint-limit term, eqs. (14), (15) \[1\].
     pub w_limit: Vec<f64>,
-    /// ZMP target Delta_x of eq. (13), measured from the floater's CG [m].
+    /// ZMP target Delta_x of eq. (13), measured from the floater's CG \[m\].
     pub delta_x: f64,
-    /// Task-space feedback gain K of xdot_d + K e [1/s].
+    /// Task-space feedback gain K of xdot_d + K e \[1/s\].
     pub k_task: f64,
-    /// Deceleration the task feedback plans with [m/s^2]: the feedback speed is capped at
+    /// Deceleration the task feedback plans with \[m/s^2\]: the feedback speed is capped at
     /// `sqrt(2 task_accel |e|)`, so a large error is closed without overshoot by joints with
     /// acceleration limits. Below `2 task_accel / K^2` (1 mm by default) the feedback is linear.
     pub task_accel: f64,
-    /// Damped least squares switches on below this smallest singular value of J [m].
+    /// Damped least squares switches on below this smallest singular value of J \[m\].
     pub sigma_threshold: f64,
-    /// Damping factor lambda reached at an exact singularity [m].
+    /// Damping factor lambda reached at an exact singularity \[m\].
     pub lambda_max: f64,
-    /// Internal integration step [s]; a longer communication step is cut into sub-steps.
+    /// Internal integration step \[s\]; a longer communication step is cut into sub-steps.
     pub internal_step: f64,
 }
 
@@ -235,13 +235,13 @@ pub enum TrajectorySource {
 pub struct TrajectoryConfig {
     /// Internal cubic, or external inputs.
     pub source: TrajectorySource,
-    /// Start point (x, z) in the body frame [m]. Paper: (0, 0.55).
+    /// Start point (x, z) in the body frame \[m\]. Paper: (0, 0.55).
     pub start: [f64; 2],
-    /// End point (x, z) in the body frame [m]. Paper: (0.1, 0.55).
+    /// End point (x, z) in the body frame \[m\]. Paper: (0.1, 0.55).
     pub end: [f64; 2],
-    /// Duration of the motion [s]. Paper: 6 s.
+    /// Duration of the motion \[s\]. Paper: 6 s.
     pub duration: f64,
-    /// Time at which the motion starts [s]; the start point is held before it.
+    /// Time at which the motion starts \[s\]; the start point is held before it.
     pub start_time: f64,
 }
 
@@ -261,20 +261,20 @@ impl Default for TrajectoryConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PitchControlConfig {
-    /// ZMP target at zero pitch [m].
+    /// ZMP target at zero pitch \[m\].
     pub delta_x0: f64,
     /// Feed-forward: metres of ZMP target per radian of pitch setpoint (moving the ZMP aft,
-    /// negative x, raises the nose) [m/rad].
+    /// negative x, raises the nose) \[m/rad\].
     pub k_ff: f64,
-    /// Proportional gain on the pitch error [m/rad].
+    /// Proportional gain on the pitch error \[m/rad\].
     pub k_p: f64,
-    /// Integral gain on the pitch error [m/(rad s)].
+    /// Integral gain on the pitch error \[m/(rad s)\].
     pub k_i: f64,
-    /// Damping gain on the measured pitch rate [m s/rad].
+    /// Damping gain on the measured pitch rate \[m s/rad\].
     pub k_d: f64,
-    /// Lower bound of the ZMP target [m].
+    /// Lower bound of the ZMP target \[m\].
     pub delta_min: f64,
-    /// Upper bound of the ZMP target [m].
+    /// Upper bound of the ZMP target \[m\].
     pub delta_max: f64,
 }
 
@@ -296,13 +296,13 @@ impl Default for PitchControlConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimulationConfig {
-    /// Start configuration q(0) [rad]; its EE must sit on the trajectory's start point.
+    /// Start configuration q(0) \[rad\]; its EE must sit on the trajectory's start point.
     pub q0: Vec<f64>,
-    /// Fixed step [s] (1 kHz).
+    /// Fixed step \[s\] (1 kHz).
     pub dt: f64,
-    /// End time [s].
+    /// End time \[s\].
     pub t_end: f64,
-    /// Floater pitch, held constant [rad].
+    /// Floater pitch, held constant \[rad\].
     pub pitch: f64,
 }
 
@@ -326,7 +326,7 @@ pub const DEFAULT_Q0: [f64; 3] = [0.1375, -1.429283110697596, 2.2885074460962604
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
-    /// Gravitational acceleration [m/s^2].
+    /// Gravitational acceleration \[m/s^2\].
     pub gravity: f64,
     /// The floater.
     pub floater: Floater,

@@ -4,9 +4,10 @@
 //! Each step (`dt`, normally 1 ms): sample the EE reference; evaluate the kinematics at the
 //! commanded configuration (the internal model, closed-loop inverse kinematics: the task error is
 //! taken there, so integration drift is corrected and servo lag does not enter the loop); form the
-//! task velocity `xdot_d + K e`; add the null-space gradient of eq. (15) in RR and pitch-control
-//! modes; resolve with damping and limits; integrate `q_cmd += qd dt`. Outputs refer to the end
-//! of the step, except `ee` and `ee_error`, which come from the measured joints.
+//! task velocity `xdot_d + K e` (the feedback's speed capped for braking); add the null-space
+//! gradient of eq. (15) in RR and pitch-control modes, its rate limited by the joints'
+//! acceleration limits; resolve with damping and limits; integrate `q_cmd += qd dt`. Outputs
+//! refer to the end of the step, except `ee` and `ee_error`, which come from the measured joints.
 //!
 //! No allocation and no I/O: every type here is fixed-size and `Copy`.
 
@@ -26,15 +27,15 @@ use crate::zmp::quasi_static_x;
 /// Measurements and references, as the FMU's inputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Inputs<const N: usize> {
-    /// Measured joint angles `q_meas_i` [rad].
+    /// Measured joint angles `q_meas_i` \[rad\].
     pub q_meas: [f64; N],
-    /// Measured floater pitch, positive nose-up [rad].
+    /// Measured floater pitch, positive nose-up \[rad\].
     pub pitch_meas: f64,
-    /// Measured pitch rate [rad/s].
+    /// Measured pitch rate \[rad/s\].
     pub pitch_rate_meas: f64,
-    /// External EE reference `(ee_x_ref, ee_z_ref)`, body frame [m].
+    /// External EE reference `(ee_x_ref, ee_z_ref)`, body frame \[m\].
     pub ee_ref: [f64; 2],
-    /// Pitch setpoint (pitch-control mode) [rad].
+    /// Pitch setpoint (pitch-control mode) \[rad\].
     pub pitch_ref: f64,
 }
 
@@ -114,23 +115,23 @@ impl<const N: usize> Inputs<N> {
 /// Commands and monitoring signals, as the FMU's outputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Outputs<const N: usize> {
-    /// Commanded joint angles `q_cmd_i` [rad].
+    /// Commanded joint angles `q_cmd_i` \[rad\].
     pub q_cmd: [f64; N],
-    /// Commanded joint rates `qd_cmd_i` [rad/s].
+    /// Commanded joint rates `qd_cmd_i` \[rad/s\].
     pub qd_cmd: [f64; N],
-    /// ZMP x from the floater's CG, quasi-static eq. (11), earth frame [m].
+    /// ZMP x from the floater's CG, quasi-static eq. (11), earth frame \[m\].
     pub x_zmp: f64,
-    /// The performance index (15) [1].
+    /// The performance index (15) \[1\].
     pub xi: f64,
-    /// The ZMP target in force (delta_x, or the pitch law's output) [m].
+    /// The ZMP target in force (delta_x, or the pitch law's output) \[m\].
     pub delta_x: f64,
-    /// EE position from the measured joints, body frame [m].
+    /// EE position from the measured joints, body frame \[m\].
     pub ee: [f64; 2],
-    /// EE reference, body frame [m].
+    /// EE reference, body frame \[m\].
     pub ee_des: [f64; 2],
-    /// `|ee_des - ee|` over the task coordinates [m].
+    /// `|ee_des - ee|` over the task coordinates \[m\].
     pub ee_error: f64,
-    /// Smallest singular value of the 2 x N position Jacobian at `q_cmd` [m].
+    /// Smallest singular value of the 2 x N position Jacobian at `q_cmd` \[m\].
     pub sigma_min: f64,
     /// [`Flags`] bits.
     pub status: u32,
@@ -156,17 +157,17 @@ impl<const N: usize> Default for Outputs<N> {
 /// The part of the controller that changes while it runs: enough to restore it exactly.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControllerState<const N: usize> {
-    /// Time of the last completed step [s].
+    /// Time of the last completed step \[s\].
     pub time: f64,
-    /// Commanded joint angles [rad].
+    /// Commanded joint angles \[rad\].
     pub q_cmd: [f64; N],
-    /// The null-space part of the joint rates of the last internal step [rad/s].
+    /// The null-space part of the joint rates of the last internal step \[rad/s\].
     pub null_prev: [f64; N],
-    /// Pitch-law integrator [rad s].
+    /// Pitch-law integrator \[rad s\].
     pub pitch_integral: f64,
     /// Last external reference and the velocity estimated from it.
     pub external_ref: [f64; 2],
-    /// Velocity feed-forward of the external reference [m/s].
+    /// Velocity feed-forward of the external reference \[m/s\].
     pub external_ref_vel: [f64; 2],
     /// Whether `external_ref` holds a sample yet.
     pub external_ref_valid: bool,
@@ -245,11 +246,11 @@ impl<const N: usize> Poses<N> {
 /// What one internal step did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepResult<const N: usize> {
-    /// Joint rates applied [rad/s].
+    /// Joint rates applied \[rad/s\].
     pub qd: SVector<f64, N>,
-    /// EE reference at the end of the step [m].
+    /// EE reference at the end of the step \[m\].
     pub ee_des: Vector2<f64>,
-    /// ZMP target in force [m].
+    /// ZMP target in force \[m\].
     pub delta: f64,
     /// What was active.
     pub flags: Flags,

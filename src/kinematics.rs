@@ -18,43 +18,43 @@ use crate::trig::sin_cos;
 /// One link's geometry and mass, as the kinematics and the ZMP need them.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Link {
-    /// Joint-to-joint length [m].
+    /// Joint-to-joint length \[m\].
     pub length: f64,
-    /// Mass [kg].
+    /// Mass \[kg\].
     pub mass: f64,
-    /// Distance of the centre of mass from the proximal joint [m].
+    /// Distance of the centre of mass from the proximal joint \[m\].
     pub com: f64,
-    /// Inertia about the centre of mass, y axis [kg m^2].
+    /// Inertia about the centre of mass, y axis \[kg m^2\].
     pub inertia: f64,
 }
 
 /// A planar chain of `N` links mounted on the floater, with an optional EE payload.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Chain<const N: usize> {
-    /// Body-frame position of joint 1 [m].
+    /// Body-frame position of joint 1 \[m\].
     pub mount: Vector2<f64>,
     /// The links, from the floater outwards.
     pub links: [Link; N],
-    /// Payload mass lumped at the EE [kg].
+    /// Payload mass lumped at the EE \[kg\].
     pub payload_mass: f64,
-    /// Payload inertia about its centre, y axis [kg m^2].
+    /// Payload inertia about its centre, y axis \[kg m^2\].
     pub payload_inertia: f64,
 }
 
 /// Forward kinematics of one configuration, body frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose<const N: usize> {
-    /// Absolute link angles `phi_i` [rad].
+    /// Absolute link angles `phi_i` \[rad\].
     pub phi: [f64; N],
     /// `sin phi_i`.
     pub sin: [f64; N],
     /// `cos phi_i`.
     pub cos: [f64; N],
-    /// Position of joint i (the proximal end of link i) [m].
+    /// Position of joint i (the proximal end of link i) \[m\].
     pub joints: [Vector2<f64>; N],
-    /// Centre of mass of link i [m].
+    /// Centre of mass of link i \[m\].
     pub coms: [Vector2<f64>; N],
-    /// The end-effector (distal end of link N) [m].
+    /// The end-effector (distal end of link N) \[m\].
     pub ee: Vector2<f64>,
 }
 
@@ -195,12 +195,12 @@ impl<const N: usize> Chain<N> {
         (moment, dx, dz)
     }
 
-    /// Total mass of the chain and payload (floater excluded) [kg].
+    /// Total mass of the chain and payload (floater excluded) \[kg\].
     pub fn arm_mass(&self) -> f64 {
         self.links.iter().map(|l| l.mass).sum::<f64>() + self.payload_mass
     }
 
-    /// Total arm length (for reach checks) [m].
+    /// Total arm length (for reach checks) \[m\].
     pub fn reach(&self) -> f64 {
         self.links.iter().map(|l| l.length).sum()
     }
@@ -300,13 +300,13 @@ impl Chain<3> {
 /// Earth-frame motion of one point of the chain (see [`Chain::point_motion`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PointMotion {
-    /// Position (x, z) [m].
+    /// Position (x, z) \[m\].
     pub pos: Vector2<f64>,
-    /// Acceleration (x, z) [m/s^2].
+    /// Acceleration (x, z) \[m/s^2\].
     pub acc: Vector2<f64>,
-    /// Angular velocity of the body the point belongs to, about y [rad/s].
+    /// Angular velocity of the body the point belongs to, about y \[rad/s\].
     pub omega: f64,
-    /// Angular acceleration about y [rad/s^2].
+    /// Angular acceleration about y \[rad/s^2\].
     pub omega_dot: f64,
 }
 

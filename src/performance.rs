@@ -5,15 +5,15 @@ use nalgebra::SVector;
 /// Weights and joint ranges of the index (15).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IndexParams<const N: usize> {
-    /// W_p1 [1/m^2].
+    /// W_p1 \[1/m^2\].
     pub w_zmp: f64,
-    /// W_p2,i [1].
+    /// W_p2,i \[1\].
     pub w_limit: [f64; N],
-    /// theta_i,mid = (max + min) / 2 [rad].
+    /// theta_i,mid = (max + min) / 2 \[rad\].
     pub q_mid: SVector<f64, N>,
-    /// theta_i,int = (max - min) / 2 [rad].
+    /// theta_i,int = (max - min) / 2 \[rad\].
     pub q_half_range: SVector<f64, N>,
-    /// 1 / theta_i,int, kept so that a step divides nothing [1/rad].
+    /// 1 / theta_i,int, kept so that a step divides nothing \[1/rad\].
     inv_half_range: SVector<f64, N>,
 }
 

@@ -35,7 +35,7 @@ impl PitchController {
         }
     }
 
-    /// The integrator's state `int(e) dt` [rad s] (for saving the controller state).
+    /// The integrator's state `int(e) dt` \[rad s\] (for saving the controller state).
     pub fn integral(&self) -> f64 {
         self.integral
     }
@@ -75,7 +75,7 @@ impl PitchController {
         unclamped(self.integral).clamp(p.delta_min, p.delta_max)
     }
 
-    /// How far the achieved ZMP may lag the target before the integrator stops [m].
+    /// How far the achieved ZMP may lag the target before the integrator stops \[m\].
     pub const LAG_TOLERANCE: f64 = 0.005;
 }
 

@@ -38,13 +38,13 @@ impl Flags {
 /// Joint position and speed limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointBounds<const N: usize> {
-    /// Lower position limits [rad].
+    /// Lower position limits \[rad\].
     pub q_min: SVector<f64, N>,
-    /// Upper position limits [rad].
+    /// Upper position limits \[rad\].
     pub q_max: SVector<f64, N>,
-    /// Symmetric speed limits [rad/s].
+    /// Symmetric speed limits \[rad/s\].
     pub qd_max: SVector<f64, N>,
-    /// Symmetric acceleration limits [rad/s^2]: joints approaching a position limit are slowed
+    /// Symmetric acceleration limits \[rad/s^2\]: joints approaching a position limit are slowed
     /// so that they could brake to rest at it, `|qd| <= sqrt(2 qdd_max d)` at a distance `d`.
     pub qdd_max: SVector<f64, N>,
 }
@@ -53,9 +53,9 @@ pub struct JointBounds<const N: usize> {
 /// `lambda^2 = lambda_max^2 (1 - (sigma_min / sigma_threshold)^2)` below the threshold, else 0.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Damping {
-    /// Smallest singular value below which damping starts [task units].
+    /// Smallest singular value below which damping starts \[task units\].
     pub sigma_threshold: f64,
-    /// Damping at an exact singularity [task units].
+    /// Damping at an exact singularity \[task units\].
     pub lambda_max: f64,
 }
 
@@ -74,13 +74,13 @@ impl Damping {
 /// The outcome of one resolution.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Resolution<const N: usize> {
-    /// Joint rates [rad/s], inside the bounds.
+    /// Joint rates \[rad/s\], inside the bounds.
     pub qd: SVector<f64, N>,
     /// Smallest singular value of the full Jacobian.
     pub sigma_min: f64,
     /// Task scale actually achieved (1 = the whole task velocity).
     pub task_scale: f64,
-    /// The null-space part of `qd` (zero when the null-space term was dropped) [rad/s].
+    /// The null-space part of `qd` (zero when the null-space term was dropped) \[rad/s\].
     pub null: SVector<f64, N>,
     /// What was active.
     pub flags: Flags,
@@ -224,11 +224,11 @@ pub fn pseudo_inverse<const M: usize, const N: usize>(
 /// Where the joints are, the length of the step to resolve, and the self-motion so far.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointState<const N: usize> {
-    /// Joint angles [rad].
+    /// Joint angles \[rad\].
     pub q: SVector<f64, N>,
-    /// Step length [s].
+    /// Step length \[s\].
     pub dt: f64,
-    /// The null-space part of the previous step's rates, [`Resolution::null`] [rad/s]. The
+    /// The null-space part of the previous step's rates, [`Resolution::null`] \[rad/s\]. The
     /// null-space term may differ from it by at most `qdd_max dt` per joint: without this the
     /// self-motion starts and stops with a step in joint speed, whose accelerations move the
     /// true (dynamic) ZMP by centimetres.

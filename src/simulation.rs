@@ -13,27 +13,27 @@ use crate::zmp::{self, BodyState};
 /// One recorded instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Row {
-    /// Time [s].
+    /// Time \[s\].
     pub t: f64,
-    /// Joint angles (= commands, ideal servos) [rad].
+    /// Joint angles (= commands, ideal servos) \[rad\].
     pub q: [f64; 3],
-    /// Joint rates [rad/s].
+    /// Joint rates \[rad/s\].
     pub qd: [f64; 3],
-    /// EE reference (x, z), body frame [m].
+    /// EE reference (x, z), body frame \[m\].
     pub ee_des: [f64; 2],
-    /// EE position (x, z), body frame [m].
+    /// EE position (x, z), body frame \[m\].
     pub ee: [f64; 2],
-    /// `|ee_des - ee|` [m].
+    /// `|ee_des - ee|` \[m\].
     pub tracking_error: f64,
-    /// Quasi-static ZMP x, the controller's output [m].
+    /// Quasi-static ZMP x, the controller's output \[m\].
     pub x_zmp: f64,
-    /// Full eq. (11) with link accelerations (backward differences of the rates) [m].
+    /// Full eq. (11) with link accelerations (backward differences of the rates) \[m\].
     pub x_zmp_dynamic: f64,
-    /// ZMP target [m].
+    /// ZMP target \[m\].
     pub delta_x: f64,
-    /// Index (15) [1].
+    /// Index (15) \[1\].
     pub xi: f64,
-    /// Smallest singular value of J [m].
+    /// Smallest singular value of J \[m\].
     pub sigma_min: f64,
     /// Controller status bits.
     pub status: u32,
@@ -42,23 +42,23 @@ pub struct Row {
 /// The figures the paper's section IV is about, for one method.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Summary {
-    /// Largest EE tracking error over the run [m].
+    /// Largest EE tracking error over the run \[m\].
     pub max_tracking_error: f64,
-    /// First time x_zmp changes sign (linear interpolation), if it does [s].
+    /// First time x_zmp changes sign (linear interpolation), if it does \[s\].
     pub x_zmp_zero_crossing: Option<f64>,
-    /// x_zmp at the start [m].
+    /// x_zmp at the start \[m\].
     pub initial_x_zmp: f64,
-    /// x_zmp at the end [m].
+    /// x_zmp at the end \[m\].
     pub final_x_zmp: f64,
-    /// `|x_zmp - Delta_x|` at the end [m].
+    /// `|x_zmp - Delta_x|` at the end \[m\].
     pub final_zmp_error: f64,
-    /// Largest `|qd_i| / qd_max_i` [1].
+    /// Largest `|qd_i| / qd_max_i` \[1\].
     pub max_speed_ratio: f64,
-    /// Smallest distance of any joint to its limits [rad].
+    /// Smallest distance of any joint to its limits \[rad\].
     pub min_limit_margin: f64,
     /// Every joint inside its position and speed limits at every step.
     pub limits_respected: bool,
-    /// Largest `|x_zmp - x_zmp_dynamic|`: what the quasi-static reduction neglects [m].
+    /// Largest `|x_zmp - x_zmp_dynamic|`: what the quasi-static reduction neglects \[m\].
     pub max_dynamic_zmp_difference: f64,
     /// The status bits seen during the run (OR).
     pub status_seen: u32,

@@ -12,17 +12,17 @@ use nalgebra::{Matrix3, Vector3};
 /// The state of one rigid body for eq. (10): mass, centre-of-mass motion, rotation.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BodyState {
-    /// Mass m_i [kg].
+    /// Mass m_i \[kg\].
     pub mass: f64,
-    /// Centre of mass r_gi [m].
+    /// Centre of mass r_gi \[m\].
     pub pos: Vector3<f64>,
-    /// Centre-of-mass acceleration a_gi [m/s^2].
+    /// Centre-of-mass acceleration a_gi \[m/s^2\].
     pub acc: Vector3<f64>,
-    /// Inertia tensor about the centre of mass, in the frame's axes, I_i [kg m^2].
+    /// Inertia tensor about the centre of mass, in the frame's axes, I_i \[kg m^2\].
     pub inertia: Matrix3<f64>,
-    /// Angular velocity omega_i [rad/s].
+    /// Angular velocity omega_i \[rad/s\].
     pub omega: Vector3<f64>,
-    /// Angular acceleration omega_dot_i [rad/s^2].
+    /// Angular acceleration omega_dot_i \[rad/s^2\].
     pub omega_dot: Vector3<f64>,
 }
 
@@ -48,11 +48,11 @@ impl BodyState {
 /// An external force F_e,i acting at r_e,i, with an external moment M_e,i.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExternalLoad {
-    /// Point of application r_e [m].
+    /// Point of application r_e \[m\].
     pub point: Vector3<f64>,
-    /// Force F_e [N].
+    /// Force F_e \[N\].
     pub force: Vector3<f64>,
-    /// Moment M_e [N m].
+    /// Moment M_e \[N m\].
     pub moment: Vector3<f64>,
 }
 

@@ -1,7 +1,7 @@
 //! The `uvms_zmp` controller as an FMI 2.0 Co-Simulation FMU (`UvmsZmpController`).
 //!
 //! This crate only binds the core controller to the generic layer `fmi2_export`: the variable
-//! table ([`variables`]), the mapping of FMI calls onto [`uvms_zmp::controller::Controller`]
+//! table ([`mod@variables`]), the mapping of FMI calls onto [`uvms_zmp::controller::Controller`]
 //! ([`UvmsZmp`]), and the 34 C exports, `include!`d from the layer at the bottom of this file.
 //!
 //! - Parameters are collected in a [`Config`] and applied at fmi2ExitInitializationMode, where

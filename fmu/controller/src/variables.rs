@@ -33,7 +33,7 @@ pub const VR_MODE: u32 = 0;
 pub const VR_TRAJECTORY_SOURCE: u32 = 1;
 pub const VR_CONTROLLER_STATUS: u32 = 100;
 
-/// Real parameters start here; `PARAMS[i]` has value reference `VR_PARAM_BASE + i`.
+/// Real parameters start here; `PARAMS\[i\]` has value reference `VR_PARAM_BASE + i`.
 pub const VR_PARAM_BASE: u32 = 200;
 
 /// One Real parameter: an accessor pair into [`Config`].

@@ -4,7 +4,7 @@
 //! Every function follows the same shape, borrowed from rustls-ffi's boundary:
 //! 1. turn the `fmi2Component` into `&mut Instance<M>` (NULL or a foreign pointer: fmi2Error);
 //! 2. inside `catch_unwind`: check poisoning and the state-machine table, then check every
-//!    pointer argument with [`try_slice!`]/[`try_mut!`] (NULL: fmi2Error and a log line naming
+//!    pointer argument with `try_slice!`/`try_mut!` (NULL: fmi2Error and a log line naming
 //!    the argument), then call the safe code in `instance.rs`;
 //! 3. a panic poisons the instance and becomes fmi2Error with a log line.
 

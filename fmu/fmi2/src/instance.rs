@@ -380,7 +380,7 @@ impl<M: Model> Instance<M> {
         )
     }
 
-    /// The cold path of [`Instance::variable`], kept out of the fmi2Get/SetXXX loops.
+    /// The cold path of [`Instance::route`], kept out of the fmi2Get/SetXXX loops.
     #[cold]
     #[inline(never)]
     fn unknown_value_reference(&self, f: Function, base: BaseType, vr: u32) -> fmi2Status {
