@@ -229,6 +229,25 @@ pub enum TrajectorySource {
     External,
 }
 
+impl TrajectorySource {
+    /// The FMU's integer code: 0 = internal, 1 = external.
+    pub fn code(self) -> i32 {
+        match self {
+            TrajectorySource::Internal => 0,
+            TrajectorySource::External => 1,
+        }
+    }
+
+    /// Inverse of [`TrajectorySource::code`].
+    pub fn from_code(code: i32) -> Option<TrajectorySource> {
+        match code {
+            0 => Some(TrajectorySource::Internal),
+            1 => Some(TrajectorySource::External),
+            _ => None,
+        }
+    }
+}
+
 /// The EE reference: a cubic line from `start` to `end` (zero end velocities), or waypoints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -630,5 +649,9 @@ mod tests {
             assert_eq!(Mode::from_code(m.code()), Some(m));
         }
         assert_eq!(Mode::from_code(3), None);
+        for t in [TrajectorySource::Internal, TrajectorySource::External] {
+            assert_eq!(TrajectorySource::from_code(t.code()), Some(t));
+        }
+        assert_eq!(TrajectorySource::from_code(2), None);
     }
 }

@@ -271,19 +271,10 @@ impl<const N: usize> ControllerState<N> {
         put(if self.external_ref_valid { 1.0 } else { 0.0 });
         o.q_cmd.iter().for_each(|&x| put(x));
         o.qd_cmd.iter().for_each(|&x| put(x));
-        for x in [
-            o.x_zmp,
-            o.xi,
-            o.delta_x,
-            o.ee[0],
-            o.ee[1],
-            o.ee_des[0],
-            o.ee_des[1],
-        ] {
-            put(x);
-        }
-        put(o.ee_error);
-        put(o.sigma_min);
+        let mut scalars = *o;
+        output_scalars(&mut scalars)
+            .into_iter()
+            .for_each(|x| put(*x));
         put(f64::from(o.status));
     }
 
@@ -319,19 +310,9 @@ impl<const N: usize> ControllerState<N> {
         let o = &mut s.outputs;
         array(&mut next, &mut o.q_cmd)?;
         array(&mut next, &mut o.qd_cmd)?;
-        let mut m = [0.0; 9];
-        array(&mut next, &mut m)?;
-        [
-            o.x_zmp,
-            o.xi,
-            o.delta_x,
-            o.ee[0],
-            o.ee[1],
-            o.ee_des[0],
-            o.ee_des[1],
-            o.ee_error,
-            o.sigma_min,
-        ] = m;
+        for x in output_scalars(o) {
+            *x = next()?;
+        }
         let status = next()?;
         if !(0.0..=f64::from(u32::MAX)).contains(&status) || status.fract() != 0.0 {
             return None;
@@ -339,6 +320,23 @@ impl<const N: usize> ControllerState<N> {
         o.status = status as u32;
         Some(s)
     }
+}
+
+/// The scalar outputs, in the order of the state's word layout.
+fn output_scalars<const N: usize>(o: &mut Outputs<N>) -> [&mut f64; 9] {
+    let [ee_x, ee_z] = &mut o.ee;
+    let [des_x, des_z] = &mut o.ee_des;
+    [
+        &mut o.x_zmp,
+        &mut o.xi,
+        &mut o.delta_x,
+        ee_x,
+        ee_z,
+        des_x,
+        des_z,
+        &mut o.ee_error,
+        &mut o.sigma_min,
+    ]
 }
 
 /// The controller of one N-joint testbed.

@@ -600,7 +600,9 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
     held: &mut Held<N>,
     position_only: bool,
 ) -> Outcome<N> {
-    for _ in 0..=N {
+    // Each pass either returns or holds one more joint, and it returns once no more than M
+    // joints are free: the loop ends within N + 1 passes.
+    loop {
         let mut jw = *jac;
         let mut w = SMatrix::<f64, N, N>::zeros();
         let mut n_free = 0;
@@ -669,16 +671,6 @@ fn saturate_in_null_space<const M: usize, const N: usize>(
         held.qd[i] = qd[i].clamp(rb.lo[i], rb.hi[i]);
         held.flags.set(rb.flag(i, qd[i]));
     }
-    unreachable_split(jac)
-}
-
-/// The loop holds one joint per pass and stops before fewer than M are free, so it ends within
-/// N + 1 passes; this keeps the signature total without a panic path.
-fn unreachable_split<const M: usize, const N: usize>(_: &SMatrix<f64, M, N>) -> Outcome<N> {
-    Outcome::Stopped(Split {
-        task: SVector::zeros(),
-        null: SVector::zeros(),
-    })
 }
 
 #[cfg(test)]

@@ -22,7 +22,7 @@ use fmi2_export::{
     Category, DefaultExperiment, InstantiateContext, Logger, Model, ModelDescription, ModelResult,
     StateError, StateReader, StateWriter, StepEnd,
 };
-use uvms_zmp::config::{Config, ConfigError};
+use uvms_zmp::config::{Config, ConfigError, Mode, TrajectorySource};
 use uvms_zmp::controller::{ControllerState, Inputs, Outputs, TestbedController};
 use uvms_zmp::redundancy::Flags;
 
@@ -309,7 +309,7 @@ impl Model for UvmsZmp {
     fn get_integer(&self, vr: u32) -> i32 {
         match vr {
             VR_MODE => self.config.controller.mode.code(),
-            VR_TRAJECTORY_SOURCE => source_code(self.config.trajectory.source),
+            VR_TRAJECTORY_SOURCE => self.config.trajectory.source.code(),
             _ => self.status() as i32,
         }
     }
@@ -318,10 +318,10 @@ impl Model for UvmsZmp {
         match vr {
             VR_MODE => {
                 self.config.controller.mode =
-                    mode_from_code(value).ok_or("mode must be 0 (pseudo-inverse), 1 (redundancy resolution) or 2 (pitch control)")?;
+                    Mode::from_code(value).ok_or("mode must be 0 (pseudo-inverse), 1 (redundancy resolution) or 2 (pitch control)")?;
             }
             VR_TRAJECTORY_SOURCE => {
-                self.config.trajectory.source = source_from_code(value)
+                self.config.trajectory.source = TrajectorySource::from_code(value)
                     .ok_or("trajectory_source must be 0 (internal) or 1 (external)")?;
             }
             _ => return Err("not a settable Integer".into()),
@@ -336,7 +336,7 @@ impl Model for UvmsZmp {
             w.put_f64((p.get)(&self.config));
         }
         w.put_i32(self.config.controller.mode.code());
-        w.put_i32(source_code(self.config.trajectory.source));
+        w.put_i32(self.config.trajectory.source.code());
         let i = &self.inputs;
         w.put_f64s(&i.q_meas);
         w.put_f64s(&[
@@ -365,10 +365,10 @@ impl Model for UvmsZmp {
         }
         let mode = r.get_i32()?;
         self.config.controller.mode =
-            mode_from_code(mode).ok_or_else(|| invalid(format!("mode {mode}")))?;
+            Mode::from_code(mode).ok_or_else(|| invalid(format!("mode {mode}")))?;
         let src = r.get_i32()?;
-        self.config.trajectory.source =
-            source_from_code(src).ok_or_else(|| invalid(format!("trajectory source {src}")))?;
+        self.config.trajectory.source = TrajectorySource::from_code(src)
+            .ok_or_else(|| invalid(format!("trajectory source {src}")))?;
         let i = &mut self.inputs;
         r.get_f64s(&mut i.q_meas)?;
         let mut rest = [0.0; 5];

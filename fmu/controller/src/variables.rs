@@ -5,7 +5,7 @@
 //! value, its getter, its setter and the config path used in error messages cannot disagree.
 
 use fmi2_export::{Dependencies, Unit, Variable};
-use uvms_zmp::config::{Config, Mode, TrajectorySource};
+use uvms_zmp::config::Config;
 
 /// Real inputs, value references 0..8.
 pub const VR_Q_MEAS: [u32; 3] = [0, 1, 2];
@@ -601,7 +601,7 @@ pub fn variables(defaults: &Config) -> Vec<Variable> {
     v.push(Variable::integer_parameter(
         "trajectory_source",
         VR_TRAJECTORY_SOURCE,
-        source_code(defaults.trajectory.source),
+        defaults.trajectory.source.code(),
         0,
         1,
         "EE reference: 0 = internal cubic line (traj_* parameters), 1 = external inputs ee_x_ref, ee_z_ref",
@@ -616,23 +616,4 @@ pub fn variables(defaults: &Config) -> Vec<Variable> {
         ));
     }
     v
-}
-
-pub fn source_code(s: TrajectorySource) -> i32 {
-    match s {
-        TrajectorySource::Internal => 0,
-        TrajectorySource::External => 1,
-    }
-}
-
-pub fn source_from_code(code: i32) -> Option<TrajectorySource> {
-    match code {
-        0 => Some(TrajectorySource::Internal),
-        1 => Some(TrajectorySource::External),
-        _ => None,
-    }
-}
-
-pub fn mode_from_code(code: i32) -> Option<Mode> {
-    Mode::from_code(code)
 }

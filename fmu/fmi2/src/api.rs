@@ -738,31 +738,21 @@ pub unsafe fn do_step<M: Model>(
     })
 }
 
+/// The shared body of the five fmi2GetXXXStatus functions: check the instance and the output
+/// pointer, then store what `answer` says for `kind`.
+///
 /// # Safety
-/// FMI contract for fmi2GetStatus.
-pub unsafe fn get_status<M: Model>(
+/// `value` is NULL or valid for one write of `T`.
+unsafe fn status_query<M: Model, T>(
     c: fmi2Component,
+    f: Function,
     kind: fmi2StatusKind,
-    value: *mut fmi2Status,
+    value: *mut T,
+    answer: impl FnOnce(&mut Instance<M>, fmi2StatusKind) -> Result<T, fmi2Status>,
 ) -> fmi2Status {
-    let f = Function::GetStatus;
-    guarded(instance_or_error!(c), f, |inst| {
-        let _ = try_mut!(inst, f, value);
-        inst.discard_status(f, kind)
-    })
-}
-
-/// # Safety
-/// FMI contract for fmi2GetRealStatus.
-pub unsafe fn get_real_status<M: Model>(
-    c: fmi2Component,
-    kind: fmi2StatusKind,
-    value: *mut fmi2Real,
-) -> fmi2Status {
-    let f = Function::GetRealStatus;
     guarded(instance_or_error!(c), f, |inst| {
         let value = try_mut!(inst, f, value);
-        match inst.real_status(kind) {
+        match answer(inst, kind) {
             Ok(v) => {
                 *value = v;
                 fmi2OK
@@ -773,6 +763,30 @@ pub unsafe fn get_real_status<M: Model>(
 }
 
 /// # Safety
+/// FMI contract for fmi2GetStatus.
+pub unsafe fn get_status<M: Model>(
+    c: fmi2Component,
+    kind: fmi2StatusKind,
+    value: *mut fmi2Status,
+) -> fmi2Status {
+    let f = Function::GetStatus;
+    // SAFETY: forwarded from the caller's contract.
+    unsafe { status_query::<M, _>(c, f, kind, value, |i, k| Err(i.discard_status(f, k))) }
+}
+
+/// # Safety
+/// FMI contract for fmi2GetRealStatus.
+pub unsafe fn get_real_status<M: Model>(
+    c: fmi2Component,
+    kind: fmi2StatusKind,
+    value: *mut fmi2Real,
+) -> fmi2Status {
+    let f = Function::GetRealStatus;
+    // SAFETY: forwarded from the caller's contract.
+    unsafe { status_query::<M, _>(c, f, kind, value, |i, k| i.real_status(k)) }
+}
+
+/// # Safety
 /// FMI contract for fmi2GetIntegerStatus.
 pub unsafe fn get_integer_status<M: Model>(
     c: fmi2Component,
@@ -780,10 +794,8 @@ pub unsafe fn get_integer_status<M: Model>(
     value: *mut fmi2Integer,
 ) -> fmi2Status {
     let f = Function::GetIntegerStatus;
-    guarded(instance_or_error!(c), f, |inst| {
-        let _ = try_mut!(inst, f, value);
-        inst.discard_status(f, kind)
-    })
+    // SAFETY: forwarded from the caller's contract.
+    unsafe { status_query::<M, _>(c, f, kind, value, |i, k| Err(i.discard_status(f, k))) }
 }
 
 /// # Safety
@@ -794,16 +806,12 @@ pub unsafe fn get_boolean_status<M: Model>(
     value: *mut fmi2Boolean,
 ) -> fmi2Status {
     let f = Function::GetBooleanStatus;
-    guarded(instance_or_error!(c), f, |inst| {
-        let value = try_mut!(inst, f, value);
-        match inst.boolean_status(kind) {
-            Ok(v) => {
-                *value = v as fmi2Boolean;
-                fmi2OK
-            }
-            Err(s) => s,
-        }
-    })
+    // SAFETY: forwarded from the caller's contract.
+    unsafe {
+        status_query::<M, _>(c, f, kind, value, |i, k| {
+            i.boolean_status(k).map(|b| b as fmi2Boolean)
+        })
+    }
 }
 
 /// # Safety
@@ -814,8 +822,6 @@ pub unsafe fn get_string_status<M: Model>(
     value: *mut fmi2String,
 ) -> fmi2Status {
     let f = Function::GetStringStatus;
-    guarded(instance_or_error!(c), f, |inst| {
-        let _ = try_mut!(inst, f, value);
-        inst.discard_status(f, kind)
-    })
+    // SAFETY: forwarded from the caller's contract.
+    unsafe { status_query::<M, _>(c, f, kind, value, |i, k| Err(i.discard_status(f, k))) }
 }
