@@ -256,6 +256,22 @@ pub struct StepResult<const N: usize> {
     pub flags: Flags,
 }
 
+impl<const N: usize> Default for ControllerState<N> {
+    /// At rest at t = 0 with all joints at zero (the state before `initialize`).
+    fn default() -> Self {
+        ControllerState {
+            time: 0.0,
+            q_cmd: [0.0; N],
+            null_prev: [0.0; N],
+            pitch_integral: 0.0,
+            external_ref: [0.0; 2],
+            external_ref_vel: [0.0; 2],
+            external_ref_valid: false,
+            outputs: Outputs::default(),
+        }
+    }
+}
+
 impl<const N: usize> ControllerState<N> {
     /// The state as a flat list of numbers, in a fixed order (flags as 0/1 and the status bits
     /// as an exact integer), for hosts that save it: the FMU's serialized state, a log. The one
@@ -289,13 +305,7 @@ impl<const N: usize> ControllerState<N> {
         };
         let mut s = ControllerState {
             time: next()?,
-            q_cmd: [0.0; N],
-            null_prev: [0.0; N],
-            pitch_integral: 0.0,
-            external_ref: [0.0; 2],
-            external_ref_vel: [0.0; 2],
-            external_ref_valid: false,
-            outputs: Outputs::default(),
+            ..ControllerState::default()
         };
         array(&mut next, &mut s.q_cmd)?;
         array(&mut next, &mut s.null_prev)?;
@@ -403,16 +413,7 @@ impl<const N: usize> Controller<N> {
                 Vector2::from(t.end),
             ),
             pitch: PitchController::new(config.pitch_control),
-            state: ControllerState {
-                time: 0.0,
-                q_cmd: [0.0; N],
-                null_prev: [0.0; N],
-                pitch_integral: 0.0,
-                external_ref: [0.0; 2],
-                external_ref_vel: [0.0; 2],
-                external_ref_valid: false,
-                outputs: Outputs::default(),
-            },
+            state: ControllerState::default(),
             poses: Poses::at(&chain, &[0.0; N]),
             last_reference: (f64::NAN, Vector2::zeros()),
         })
