@@ -3,6 +3,9 @@
 # real importers (C host under AddressSanitizer and valgrind, fmpy, libcosimpy). Installs what it
 # needs: a Python venv in .venv with the pinned packages of tests/requirements.txt.
 set -euo pipefail
+# one target directory for every cargo call and the importer tests (CARGO_TARGET_DIR respected)
+CARGO_TARGET_DIR="$(bash "$(dirname "$0")/target_dir.sh")"
+export CARGO_TARGET_DIR
 cd "$(dirname "$0")/.."
 echo "== Python venv (pinned fmpy, libcosimpy, pytest)"
 bash tests/setup_python.sh

@@ -8,10 +8,14 @@
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 root="$(cd "$here/.." && pwd)"
+# cargo's target directory (target/, or $CARGO_TARGET_DIR), resolved before the cd
+target="$(bash "$root/scripts/target_dir.sh")"
+export CARGO_TARGET_DIR="$target"
+[[ -z "${UVMS_FMU:-}" ]] || UVMS_FMU="$(realpath -m "$UVMS_FMU")"
 cd "$root"
 bash "$here/setup_python.sh"
 py="$root/.venv/bin/python"
-fmu="${UVMS_FMU:-$root/target/fmu/UvmsZmpController.fmu}"
+fmu="${UVMS_FMU:-$target/fmu/UvmsZmpController.fmu}"
 if [[ "${SKIP_FMU_BUILD:-0}" != 1 ]]; then cargo xtask fmu; fi
 [[ -f "$fmu" ]] || { echo "no $fmu" >&2; exit 1; }
 

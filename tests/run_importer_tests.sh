@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The importer tests of issue 3, section 5 (called by the README's test command):
 #   1. tests/setup_python.sh (pinned fmpy, libcosimpy, pytest in .venv)
-#   2. cargo xtask fmu -> target/fmu/UvmsZmpController.fmu
+#   2. cargo xtask fmu -> <target dir>/fmu/UvmsZmpController.fmu (target/, or
+#      $CARGO_TARGET_DIR; a relative one is relative to the current directory)
 #   3. the C host tests (ASan+UBSan and valgrind) against the trivial reference
 #      FMU (proves the harness) and the controller FMU, plus the compile-time
 #      signature check of the FMU's generated header
@@ -12,13 +13,16 @@
 set -uo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 root="$(cd "$here/.." && pwd)"
+# resolved before the cd, exported so that xtask, cargo and pytest agree
+target="$(bash "$root/scripts/target_dir.sh")" || { echo "cannot find cargo's target directory" >&2; exit 1; }
+export CARGO_TARGET_DIR="$target"
 cd "$root"
 failed=()
 
 bash "$here/setup_python.sh" || { echo "setup_python.sh failed" >&2; exit 1; }
 py="$root/.venv/bin/python"
 
-fmu="$root/target/fmu/UvmsZmpController.fmu"
+fmu="$target/fmu/UvmsZmpController.fmu"
 echo "== cargo xtask fmu"
 if ! cargo xtask fmu; then failed+=("cargo xtask fmu"); fi
 

@@ -3,7 +3,8 @@ FMU (built with gcc here), and the core library's own reproduction run.
 
 Paths can be overridden with environment variables (the entry point
 tests/run_importer_tests.sh sets them):
-  UVMS_FMU            the controller FMU (default target/fmu/UvmsZmpController.fmu)
+  UVMS_FMU            the controller FMU (default <cargo target dir>/fmu/UvmsZmpController.fmu,
+                      the target dir as cargo sees it: target/, or $CARGO_TARGET_DIR)
   UVMS_REFERENCE_FMU  a prebuilt trivial reference FMU (default: built into a temp dir)
   UVMS_SIM_CSV        a CSV of the core's reproduction run (default: run the Rust binary)
 """
@@ -19,9 +20,22 @@ import importer_support as sup
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def cargo_target_dir() -> Path:
+    """The workspace's target directory as cargo sees it from here, absolute: CARGO_TARGET_DIR
+    (a relative one is relative to the current directory), build.target-dir, or ROOT/target."""
+    try:
+        proc = subprocess.run(["cargo", "metadata", "--format-version", "1", "--no-deps",
+                               "--manifest-path", str(ROOT / "Cargo.toml")],
+                              capture_output=True, text=True, check=True)
+        return Path(json.loads(proc.stdout)["target_directory"])
+    except (OSError, subprocess.CalledProcessError, ValueError, KeyError):
+        return Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")).resolve()
+
+
 @pytest.fixture(scope="session")
 def controller_fmu() -> str:
-    path = Path(os.environ.get("UVMS_FMU", ROOT / "target" / "fmu" / "UvmsZmpController.fmu"))
+    given = os.environ.get("UVMS_FMU")
+    path = Path(given) if given else cargo_target_dir() / "fmu" / "UvmsZmpController.fmu"
     if not path.is_file():
         pytest.fail(f"controller FMU {path} not found: run `cargo xtask fmu` first "
                     "(tests/run_importer_tests.sh does)")
@@ -47,7 +61,9 @@ def core_run(tmp_path_factory) -> dict:
         return sup.read_sim_csv(given)
     out = tmp_path_factory.mktemp("core_run") / "simulation.csv"
     cmd = sup.core_simulation_command(out)
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    # cargo runs in ROOT: an absolute target directory keeps it the one cargo would use from here
+    env = {**os.environ, "CARGO_TARGET_DIR": str(cargo_target_dir())}
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     if proc.returncode != 0 or not out.is_file():
         pytest.fail(f"core simulation {' '.join(cmd)} failed ({proc.returncode}):\n"
                     f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")

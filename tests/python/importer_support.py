@@ -29,7 +29,8 @@ def core_simulation_command(csv_path) -> list:
     by the output paths; the JSON summary goes next to the CSV).
     """
     template = os.environ.get(
-        "UVMS_SIM_CMD", "cargo run --release --quiet -- simulate --csv {csv} --json {json}")
+        "UVMS_SIM_CMD",
+        "cargo run --release --quiet --bin uvms-zmp -- simulate --csv {csv} --json {json}")
     json_path = os.path.splitext(str(csv_path))[0] + ".json"
     return [part.replace("{csv}", str(csv_path)).replace("{json}", json_path)
             for part in shlex.split(template)]

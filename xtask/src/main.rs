@@ -16,7 +16,8 @@ fn main() -> ExitCode {
         _ => {
             eprintln!(
                 "usage: cargo xtask <task>\n\n\
-                 fmu              build the cdylib (release), regenerate XML and header, write target/fmu/UvmsZmpController.fmu\n\
+                 fmu              build the cdylib (release), regenerate XML and header, write\n\
+                 \x20                <target dir>/fmu/UvmsZmpController.fmu (target/, or $CARGO_TARGET_DIR)\n\
                  generate         regenerate modelDescription/UvmsZmpController.xml and fmu/include/UvmsZmpController.h\n\
                  check-generated  fail if those checked-in files differ from what the code generates"
             );

@@ -1,4 +1,5 @@
-//! `cargo xtask fmu`: build, verify and zip `target/fmu/UvmsZmpController.fmu`.
+//! `cargo xtask fmu`: build, verify and zip `<target dir>/fmu/UvmsZmpController.fmu` (the target
+//! directory: `target/`, or `$CARGO_TARGET_DIR`).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -19,16 +20,26 @@ pub const ALLOWED_NEEDED: &[&str] = &[
     "ld-linux-x86-64.so.2",
 ];
 
+/// Cargo's target directory, absolute: `CARGO_TARGET_DIR` (a relative one is relative to the
+/// current directory, as for the `cargo xtask` that started us), else `<workspace>/target`.
 fn target_dir() -> PathBuf {
-    std::env::var_os("CARGO_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| generate::root().join("target"))
+    match std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from) {
+        Some(dir) if dir.is_absolute() => dir,
+        Some(dir) => std::env::current_dir()
+            .expect("the current directory")
+            .join(dir),
+        None => generate::root().join("target"),
+    }
 }
 
 pub fn fmu() -> Result<(), String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let target = target_dir();
+    // The build runs in the workspace root: pass the target directory absolute so that the
+    // library lands where it is looked for below.
     let status = Command::new(cargo)
         .current_dir(generate::root())
+        .env("CARGO_TARGET_DIR", &target)
         .args(["build", "--release", "-p", "uvms_zmp_fmu", "--lib"])
         .status()
         .map_err(|e| format!("running cargo: {e}"))?;
@@ -39,10 +50,10 @@ pub fn fmu() -> Result<(), String> {
     if !changed.is_empty() {
         eprintln!("xtask: regenerated {} (commit them)", changed.join(", "));
     }
-    let so = target_dir().join("release").join(format!("lib{MODEL}.so"));
+    let so = target.join("release").join(format!("lib{MODEL}.so"));
     check_shared_object(&so)?;
 
-    let out_dir = target_dir().join("fmu");
+    let out_dir = target.join("fmu");
     std::fs::create_dir_all(&out_dir).map_err(|e| e.to_string())?;
     let fmu_path = out_dir.join(format!("{MODEL}.fmu"));
     let tmp = out_dir.join(format!(".{MODEL}.fmu.tmp"));
@@ -161,11 +172,17 @@ mod tests {
     /// packaged release build is checked for.
     #[test]
     fn shared_object_exports_only_fmi_and_needs_only_the_c_runtime() {
-        let so = target_dir().join("debug").join(format!("lib{MODEL}.so"));
+        // This test runs as <target dir>/debug/deps/xtask-*, in xtask/ (so a relative
+        // CARGO_TARGET_DIR would not resolve): the library is built next to it.
+        let exe = std::env::current_exe().unwrap();
+        let profile_dir = exe.parent().and_then(Path::parent).unwrap();
+        let target = profile_dir.parent().unwrap();
+        let so = profile_dir.join(format!("lib{MODEL}.so"));
         if !so.exists() {
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
             let ok = Command::new(cargo)
                 .current_dir(generate::root())
+                .env("CARGO_TARGET_DIR", target)
                 .args(["build", "-p", "uvms_zmp_fmu", "--lib"])
                 .status()
                 .unwrap();

@@ -1,13 +1,19 @@
-//! `uvms-zmp`: the command-line edge of the library (the only place in `src/` that does I/O).
+//! `uvms-zmp`: the command-line edge of the `uvms_zmp` library (which itself does no I/O).
 //!
 //! `uvms-zmp simulate` runs the paper's section IV reproduction, PI and RR from the same start,
 //! prints the figures side by side and writes every signal to a CSV (and the figures to JSON).
+//! `uvms-zmp default-config` prints the commented default configuration file.
+//!
+//! Standard output is written through one lock; a closed pipe (`uvms-zmp simulate | head -1`)
+//! ends the program quietly and successfully, any other write error is reported and fails.
 
 use std::fs;
-use std::path::PathBuf;
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use uvms_zmp::config::DEFAULT_CONFIG_TOML;
 use uvms_zmp::simulation::{self, method_name, Run, CSV_HEADER};
 use uvms_zmp::{Config, Mode};
 
@@ -15,7 +21,7 @@ use uvms_zmp::{Config, Mode};
 #[command(
     name = "uvms-zmp",
     version,
-    about = "ZMP redundancy resolution for an underwater vehicle-manipulator system"
+    about = "ZMP redundancy resolution for an underwater vehicle-manipulator system (Kang et al. 2017)"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -25,49 +31,90 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// The kinematic reproduction of the paper's section IV: PI vs RR.
+    ///
+    /// Runs the pseudo-inverse baseline and the redundancy resolution from the same start,
+    /// prints the figures side by side, and writes every signal (CSV) and the figures (JSON).
+    /// Relative output paths are relative to the current directory; missing parent
+    /// directories are created. An option given twice takes its last value.
+    #[command(args_override_self = true)]
     Simulate {
-        /// Config file (TOML); default: the built-in defaults (= config/testbed.toml).
-        #[arg(long)]
+        /// The configuration file (TOML; keys left out keep their defaults). Without it: the
+        /// built-in defaults, which `uvms-zmp default-config` prints.
+        #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
-        /// Where to write every signal of both runs.
-        #[arg(long, default_value = "target/reproduction.csv")]
+        /// Where to write every signal of both runs (CSV, one row per millisecond and method);
+        /// by default in the current directory.
+        #[arg(long, value_name = "FILE", default_value = "reproduction.csv")]
         csv: PathBuf,
-        /// Where to write the summary figures as JSON.
-        #[arg(long, default_value = "target/reproduction.json")]
+        /// Where to write the summary figures of both runs (JSON); by default in the current
+        /// directory.
+        #[arg(long, value_name = "FILE", default_value = "reproduction.json")]
         json: PathBuf,
     },
-    /// Print the default configuration as TOML.
+    /// Print the default configuration file (TOML, with its comments) to standard output.
+    ///
+    /// The same file as config/testbed.toml and the same values as the built-in defaults;
+    /// `uvms-zmp default-config > my.toml` gives a file to edit for `simulate --config`.
     DefaultConfig,
+}
+
+/// Why the program fails.
+enum Failure {
+    /// Writing to standard output failed (a closed pipe is not reported).
+    Stdout(io::Error),
+    /// Anything else, as the message to print.
+    Message(String),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    match cli.command {
-        Command::DefaultConfig => {
-            print!("{}", Config::default().to_toml_string());
-            ExitCode::SUCCESS
+    let stdout = io::stdout();
+    let mut out = stdout.lock();
+    let result = match cli.command {
+        Command::DefaultConfig => emit(&mut out, DEFAULT_CONFIG_TOML),
+        Command::Simulate { config, csv, json } => {
+            simulate(&mut out, config.as_deref(), &csv, &json)
         }
-        Command::Simulate { config, csv, json } => match simulate(config, csv, json) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("uvms-zmp: {e}");
-                ExitCode::FAILURE
-            }
-        },
-    }
+    };
+    let message = match result {
+        Ok(()) => return ExitCode::SUCCESS,
+        // The reader went away (`| head`): nothing left to tell anyone.
+        Err(Failure::Stdout(e)) if e.kind() == io::ErrorKind::BrokenPipe => {
+            return ExitCode::SUCCESS
+        }
+        Err(Failure::Stdout(e)) => format!("writing to standard output: {e}"),
+        Err(Failure::Message(m)) => m,
+    };
+    // Not `eprintln!`, which panics when standard error is closed too.
+    let _ = writeln!(io::stderr(), "uvms-zmp: {message}");
+    ExitCode::FAILURE
 }
 
-fn simulate(config: Option<PathBuf>, csv: PathBuf, json: PathBuf) -> Result<(), String> {
-    let config = match &config {
+/// Writes `text` to standard output and flushes it.
+fn emit(out: &mut impl Write, text: &str) -> Result<(), Failure> {
+    out.write_all(text.as_bytes())
+        .and_then(|()| out.flush())
+        .map_err(Failure::Stdout)
+}
+
+fn simulate(
+    out: &mut impl Write,
+    config: Option<&Path>,
+    csv: &Path,
+    json: &Path,
+) -> Result<(), Failure> {
+    let config = match config {
         Some(path) => {
-            let text = fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-            Config::from_toml_str(&text).map_err(|e| format!("{}: {e}", path.display()))?
+            let text = fs::read_to_string(path)
+                .map_err(|e| Failure::Message(format!("{}: {e}", path.display())))?;
+            Config::from_toml_str(&text)
+                .map_err(|e| Failure::Message(format!("{}: {e}", path.display())))?
         }
         None => Config::default(),
     };
     let runs: Vec<Run> = [Mode::PseudoInverse, Mode::RedundancyResolution]
         .into_iter()
-        .map(|m| simulation::run(&config, m).map_err(|e| e.to_string()))
+        .map(|m| simulation::run(&config, m).map_err(|e| Failure::Message(e.to_string())))
         .collect::<Result<_, _>>()?;
 
     let mut text = String::with_capacity(runs.len() * runs[0].rows.len() * 300);
@@ -79,18 +126,24 @@ fn simulate(config: Option<PathBuf>, csv: PathBuf, json: PathBuf) -> Result<(), 
             text.push('\n');
         }
     }
-    write(&csv, &text)?;
-    write(&json, &summary_json(&runs))?;
-    print!("{}", summary_table(&runs));
-    println!("signals: {}  figures: {}", csv.display(), json.display());
-    Ok(())
+    write_file(csv, &text)?;
+    write_file(json, &summary_json(&runs))?;
+    emit(
+        out,
+        &format!(
+            "{}signals: {}  figures: {}\n",
+            summary_table(&runs),
+            csv.display(),
+            json.display()
+        ),
+    )
 }
 
-fn write(path: &PathBuf, text: &str) -> Result<(), String> {
+fn write_file(path: &Path, text: &str) -> Result<(), Failure> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        fs::create_dir_all(dir).map_err(|e| Failure::Message(format!("{}: {e}", dir.display())))?;
     }
-    fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))
+    fs::write(path, text).map_err(|e| Failure::Message(format!("{}: {e}", path.display())))
 }
 
 fn summary_table(runs: &[Run]) -> String {
