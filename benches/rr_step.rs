@@ -51,7 +51,7 @@ fn bench(crit: &mut Criterion) {
         b.iter(|| chain.forward(black_box(&q)))
     });
     crit.bench_function("resolve_2x3", |b| {
-        use uvms_zmp::redundancy::{resolve, Damping, JointBounds, JointState};
+        use uvms_zmp::redundancy::{resolve, Damping, JointBounds, JointState, NullSpaceTerm};
         let config = Config::default();
         let chain = uvms_zmp::kinematics::Chain::<3>::from_config(&config).unwrap();
         let q = nalgebra::SVector::from(DEFAULT_Q0);
@@ -67,17 +67,21 @@ fn bench(crit: &mut Criterion) {
             lambda_max: 0.04,
         };
         let v = nalgebra::Vector2::new(0.02, 0.0);
-        let gamma = nalgebra::SVector::from([0.3, -0.2, 0.1]);
+        let term = NullSpaceTerm {
+            gamma: nalgebra::SVector::from([0.3, -0.2, 0.1]),
+            approach: None,
+        };
         let joints = JointState {
             q,
             dt: 1e-3,
+            qd_prev: nalgebra::SVector::from([0.3, -0.2, 0.1]),
             null_prev: nalgebra::SVector::from([0.3, -0.2, 0.1]),
         };
         b.iter(|| {
             resolve(
                 black_box(&jac),
                 black_box(&v),
-                black_box(&gamma),
+                Some(black_box(&term)),
                 black_box(&joints),
                 &bounds,
                 &damping,

@@ -20,7 +20,9 @@ fn main() {
     c.initialize(0.0, &inputs).expect("finite inputs");
     let mut checksum = 0.0;
     for k in 0..n {
-        let r = c.step(std::hint::black_box(k as f64 * 1e-3), 1e-3, &inputs);
+        let r = c
+            .step(std::hint::black_box(k as f64 * 1e-3), 1e-3, &inputs)
+            .expect("a valid step");
         checksum += r.qd[0];
     }
     println!("{n} steps, checksum {checksum}");

@@ -148,7 +148,10 @@ pub enum Mode {
     /// The paper's redundancy resolution, eqs. (8), (9), (16): EE task plus the gradient of (15).
     #[default]
     RedundancyResolution,
-    /// Section V.2: EE depth task; the ZMP target is moved to reach a commanded pitch.
+    /// This project's extension of Section V.2 (pitch feedback): EE depth task; the ZMP target
+    /// is moved by a feedback law on the measured pitch to reach a commanded pitch. (The paper's
+    /// own Section V.2 experiment is [`Mode::RedundancyResolution`] with a scheduled ZMP target
+    /// and an earth-frame EE trajectory.)
     PitchControl,
 }
 
@@ -197,15 +200,20 @@ pub struct ControllerConfig {
     pub sigma_threshold: f64,
     /// Damping factor lambda reached at an exact singularity \[m\].
     pub lambda_max: f64,
-    /// Internal integration step \[s\]; a longer communication step is cut into sub-steps.
+    /// Internal integration step \[s\]; a longer communication step is cut into sub-steps (at
+    /// most [`crate::controller::MAX_SUBSTEPS`] per call).
     pub internal_step: f64,
+    /// Share of the joints' acceleration limits that the self-motion plans its braking with when
+    /// it approaches the ZMP target (`redundancy::Approach`) \[1\], in (0, 1]. The rest of the
+    /// acceleration budget is left to the task and to changes of direction.
+    pub braking_share: f64,
 }
 
 impl Default for ControllerConfig {
     fn default() -> Self {
         ControllerConfig {
             mode: Mode::RedundancyResolution,
-            kappa: 5.0,
+            kappa: 20.0,
             w_zmp: 2000.0,
             w_limit: vec![0.05, 0.05, 0.05],
             delta_x: 0.0,
@@ -214,6 +222,7 @@ impl Default for ControllerConfig {
             sigma_threshold: 0.04,
             lambda_max: 0.04,
             internal_step: 0.001,
+            braking_share: 0.5,
         }
     }
 }
@@ -248,40 +257,88 @@ impl TrajectorySource {
     }
 }
 
-/// The EE reference: a cubic line from `start` to `end` (zero end velocities), or waypoints.
+/// The frame the EE reference is given in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Frame {
+    /// The floater's body frame (Section IV: the line is drawn on the floater).
+    #[default]
+    Body,
+    /// The earth frame with its origin at the floater's centre of gravity, turned by the measured
+    /// pitch (Section V.2: the EE depth is held while the floater pitches).
+    Earth,
+}
+
+impl Frame {
+    /// The FMU's integer code: 0 = body, 1 = earth.
+    pub fn code(self) -> i32 {
+        match self {
+            Frame::Body => 0,
+            Frame::Earth => 1,
+        }
+    }
+
+    /// Inverse of [`Frame::code`].
+    pub fn from_code(code: i32) -> Option<Frame> {
+        match code {
+            0 => Some(Frame::Body),
+            1 => Some(Frame::Earth),
+            _ => None,
+        }
+    }
+}
+
+/// The internal references: the EE on a rest-to-rest cubic line from `start` to `end` (and
+/// back, if `return_time` is given), and the ZMP target on a cubic from `controller.delta_x` to
+/// `delta_x_end` with the same timing (constant if `delta_x_end` is not given).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrajectoryConfig {
     /// Internal cubic, or external inputs.
     pub source: TrajectorySource,
-    /// Start point (x, z) in the body frame \[m\]. Paper: (0, 0.55).
+    /// The frame of `start` and `end` (and of the external EE reference).
+    pub frame: Frame,
+    /// Start point (x, z) \[m\]. Paper, Section IV: (0, 0.55) in the body frame.
     pub start: [f64; 2],
-    /// End point (x, z) in the body frame \[m\]. Paper: (0.1, 0.55).
+    /// End point (x, z) \[m\]. Paper, Section IV: (0.1, 0.55) in the body frame.
     pub end: [f64; 2],
     /// Duration of the motion \[s\]. Paper: 6 s.
     pub duration: f64,
     /// Time at which the motion starts \[s\]; the start point is held before it.
     pub start_time: f64,
+    /// Time at which the same motion is run backwards, end to start \[s\]; none if not given.
+    /// Paper, Section V.2: 48 s. Not before `start_time + duration`.
+    pub return_time: Option<f64>,
+    /// The ZMP target at the end of the motion \[m\]; it moves from `controller.delta_x` on
+    /// the same cubic timing (and back). Not given: `controller.delta_x` throughout. Paper,
+    /// Section V.2: from -0.110 to -0.010 m.
+    pub delta_x_end: Option<f64>,
 }
 
 impl Default for TrajectoryConfig {
     fn default() -> Self {
         TrajectoryConfig {
             source: TrajectorySource::Internal,
+            frame: Frame::Body,
             start: [0.0, 0.55],
             end: [0.1, 0.55],
             duration: 6.0,
             start_time: 0.0,
+            return_time: None,
+            delta_x_end: None,
         }
     }
 }
 
-/// The pitch-control law of section V.2 (see `pitch_control`).
+/// The pitch-feedback law, this project's extension of Section V.2 (see `pitch_control`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PitchControlConfig {
-    /// ZMP target at zero pitch \[m\].
-    pub delta_x0: f64,
+    /// ZMP target at zero pitch \[m\]: where the floater's balance point is. Not given (the
+    /// default): taken from the measured state at initialization, `x_zmp + k_ff pitch`, i.e.
+    /// the floater is assumed to float in equilibrium when the controller starts (the paper
+    /// starts level at x_zmp = -110 mm, and -20 deg then needs -10 mm).
+    pub delta_x0: Option<f64>,
     /// Feed-forward: metres of ZMP target per radian of pitch setpoint (moving the ZMP aft,
     /// negative x, raises the nose) \[m/rad\].
     pub k_ff: f64,
@@ -300,7 +357,7 @@ pub struct PitchControlConfig {
 impl Default for PitchControlConfig {
     fn default() -> Self {
         PitchControlConfig {
-            delta_x0: 0.0,
+            delta_x0: None,
             k_ff: 0.29,
             k_p: 0.2,
             k_i: 0.1,
@@ -311,34 +368,120 @@ impl Default for PitchControlConfig {
     }
 }
 
-/// The kinematic reference simulation of section IV.
+/// Which branch of the inverse kinematics of joints 2 and 3: the sign of `q_3`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Elbow {
+    /// `q_3 > 0` (the default start: the forearm folded forward).
+    #[default]
+    Positive,
+    /// `q_3 < 0`.
+    Negative,
+}
+
+impl Elbow {
+    /// +1 or -1.
+    pub fn sign(self) -> f64 {
+        match self {
+            Elbow::Positive => 1.0,
+            Elbow::Negative => -1.0,
+        }
+    }
+}
+
+/// How the simulation moves the floater's pitch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PitchModel {
+    /// Held at `simulation.pitch` (the paper's Section IV simulation plots no pitch motion).
+    #[default]
+    Fixed,
+    /// The hydrostatic pitch model of `[simulation.hydrostatic]`.
+    Hydrostatic,
+}
+
+/// A one-degree-of-freedom pitch model of the floater for the simulation:
+/// `I theta'' = -k_r theta - c theta' - g M (x_zmp - x_b)`, the hydrostatic restoring moment
+/// about the centre of buoyancy `x_b` (earth x from the floater's CG), with the whole system's
+/// quasi-static ZMP. A stand-in until the full plant model; it has no added mass, heave or
+/// surge.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct HydrostaticConfig {
+    /// Pitch inertia of the whole system about the CG, added mass included \[kg m^2\].
+    pub inertia: f64,
+    /// Linear pitch damping \[N m s/rad\].
+    pub damping: f64,
+    /// Restoring stiffness `k_r` \[N m/rad\]. Not given: `g M k_ff`, the stiffness that the
+    /// pitch-feedback law's feed-forward assumes (20 deg per 100 mm of ZMP, the paper's V.2).
+    pub stiffness: Option<f64>,
+    /// Centre of buoyancy `x_b` \[m\]. Not given: the ZMP target at the start,
+    /// `controller.delta_x` (the floater floats level once the ZMP is on its target, as in the
+    /// paper's V.2 at -110 mm).
+    pub buoyancy_x: Option<f64>,
+}
+
+impl Default for HydrostaticConfig {
+    fn default() -> Self {
+        HydrostaticConfig {
+            inertia: 1.5,
+            damping: 25.0,
+            stiffness: None,
+            buoyancy_x: None,
+        }
+    }
+}
+
+/// The reference simulation (Section IV; with the hydrostatic pitch model, Section V.2): ideal
+/// servos, a fixed step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimulationConfig {
-    /// Start configuration q(0) \[rad\]; its EE must sit on the trajectory's start point.
-    pub q0: Vec<f64>,
+    /// Start configuration q(0) \[rad\]; its EE must sit on the trajectory's start point. Not
+    /// given: solved from the trajectory's start with `q1` on the `elbow` branch.
+    pub q0: Option<Vec<f64>>,
+    /// Joint 1's start angle when `q0` is not given \[rad\]. Default 0.1375 rad: chosen so that
+    /// PI's x_zmp crosses zero at 3.0 s as in the paper's Fig. 10, a calibrated input (see
+    /// `docs/reproduction.md`).
+    pub q1: f64,
+    /// The inverse-kinematics branch when `q0` is not given.
+    pub elbow: Elbow,
     /// Fixed step \[s\] (1 kHz).
     pub dt: f64,
     /// End time \[s\].
     pub t_end: f64,
-    /// Floater pitch, held constant \[rad\].
+    /// Floater pitch at the start (held there by the fixed model) \[rad\].
     pub pitch: f64,
+    /// Fixed pitch or the hydrostatic model.
+    pub pitch_model: PitchModel,
+    /// The hydrostatic model's parameters.
+    pub hydrostatic: HydrostaticConfig,
+    /// The pitch setpoint of the pitch-feedback mode after the motion starts \[rad\]; it moves
+    /// from 0 with the trajectory's timing (and back). Paper, Section V.2: -20 deg.
+    pub pitch_ref: f64,
 }
 
 impl Default for SimulationConfig {
     fn default() -> Self {
         SimulationConfig {
-            q0: DEFAULT_Q0.to_vec(),
+            q0: None,
+            q1: DEFAULT_Q1,
+            elbow: Elbow::Positive,
             dt: 0.001,
             t_end: 6.0,
             pitch: 0.0,
+            pitch_model: PitchModel::Fixed,
+            hydrostatic: HydrostaticConfig::default(),
+            pitch_ref: -20.0 * std::f64::consts::PI / 180.0,
         }
     }
 }
 
-/// The documented start configuration of the reproduction (see `docs/reproduction.md`): on the
-/// self-motion manifold of the EE start point (0, 0.55) m, chosen so that PI's x_zmp crosses zero
-/// near t = 3 s as in the paper's Fig. 10.
+/// Joint 1's angle of the default start configuration (see [`SimulationConfig::q1`]).
+pub const DEFAULT_Q1: f64 = 0.1375;
+
+/// The default start configuration: the solution for the EE start point (0, 0.55) m with
+/// `q_1` = [`DEFAULT_Q1`] on the positive-elbow branch (a test pins it).
 pub const DEFAULT_Q0: [f64; 3] = [0.1375, -1.429283110697596, 2.2885074460962604];
 
 /// Everything the controller and the reference simulation need.
@@ -475,6 +618,13 @@ impl Config {
         positive("controller.sigma_threshold", c.sigma_threshold)?;
         non_negative("controller.lambda_max", c.lambda_max)?;
         positive("controller.internal_step", c.internal_step)?;
+        positive("controller.braking_share", c.braking_share)?;
+        if c.braking_share > 1.0 {
+            return Err(ConfigError::invalid(
+                "controller.braking_share",
+                format!("must be at most 1, got {}", c.braking_share),
+            ));
+        }
 
         let t = &self.trajectory;
         for (k, v) in t.start.iter().enumerate() {
@@ -485,9 +635,29 @@ impl Config {
         }
         positive("trajectory.duration", t.duration)?;
         finite("trajectory.start_time", t.start_time)?;
+        if let Some(r) = t.return_time {
+            finite("trajectory.return_time", r)?;
+            if r < t.start_time + t.duration {
+                return Err(ConfigError::invalid(
+                    "trajectory.return_time",
+                    format!(
+                        "{r} s is before the outward motion ends at start_time + duration = {} s",
+                        t.start_time + t.duration
+                    ),
+                ));
+            }
+        }
+        if let Some(d) = t.delta_x_end {
+            finite("trajectory.delta_x_end", d)?;
+        }
+        if t.source == TrajectorySource::Internal {
+            self.check_reach()?;
+        }
 
         let p = &self.pitch_control;
-        finite("pitch_control.delta_x0", p.delta_x0)?;
+        if let Some(d) = p.delta_x0 {
+            finite("pitch_control.delta_x0", d)?;
+        }
         finite("pitch_control.k_ff", p.k_ff)?;
         non_negative("pitch_control.k_p", p.k_p)?;
         non_negative("pitch_control.k_i", p.k_i)?;
@@ -502,17 +672,19 @@ impl Config {
         }
 
         let s = &self.simulation;
-        if s.q0.len() != self.links.len() {
+        let q0 = s.q0.as_deref().unwrap_or(&[]);
+        if s.q0.is_some() && q0.len() != self.links.len() {
             return Err(ConfigError::invalid(
                 "simulation.q0",
                 format!(
                     "needs one angle per link ({}), got {}",
                     self.links.len(),
-                    s.q0.len()
+                    q0.len()
                 ),
             ));
         }
-        for (i, q) in s.q0.iter().enumerate() {
+        finite("simulation.q1", s.q1)?;
+        for (i, q) in q0.iter().enumerate() {
             let field = format!("simulation.q0[{i}]");
             finite(&field, *q)?;
             let link = &self.links[i];
@@ -529,9 +701,99 @@ impl Config {
         positive("simulation.dt", s.dt)?;
         positive("simulation.t_end", s.t_end)?;
         finite("simulation.pitch", s.pitch)?;
+        finite("simulation.pitch_ref", s.pitch_ref)?;
+        let h = &s.hydrostatic;
+        positive("simulation.hydrostatic.inertia", h.inertia)?;
+        non_negative("simulation.hydrostatic.damping", h.damping)?;
+        if let Some(k) = h.stiffness {
+            positive("simulation.hydrostatic.stiffness", k)?;
+        }
+        if let Some(x) = h.buoyancy_x {
+            finite("simulation.hydrostatic.buoyancy_x", x)?;
+        }
         Ok(())
     }
+
+    /// The reach of the arm from joint 1: the annulus `[inner, outer]` of distances the links
+    /// can span (joint limits not counted) \[m\].
+    pub fn reach(&self) -> (f64, f64) {
+        let outer: f64 = self.links.iter().map(|l| l.length).sum();
+        let longest = self.links.iter().map(|l| l.length).fold(0.0, f64::max);
+        (f64::max(0.0, 2.0 * longest - outer), outer)
+    }
+
+    /// The internal EE path (the line from `start` to `end`, and back) within the arm's reach
+    /// from joint 1; an earth-frame path is checked with the floater level. The error names the
+    /// point at fault and gives the distances.
+    fn check_reach(&self) -> Result<(), ConfigError> {
+        let t = &self.trajectory;
+        let (inner, outer) = self.reach();
+        let (mx, mz) = (self.mount.x, self.mount.z);
+        let dist = |p: [f64; 2]| ((p[0] - mx).powi(2) + (p[1] - mz).powi(2)).sqrt();
+        let slack = 1e-9;
+        for (name, p) in [("trajectory.start", t.start), ("trajectory.end", t.end)] {
+            let d = dist(p);
+            if d > outer + slack {
+                return Err(ConfigError::invalid(
+                    name,
+                    format!(
+                        "({}, {}) m is {d:.4} m from joint 1 at ({mx}, {mz}) m, beyond the arm's reach of {outer:.4} m",
+                        p[0], p[1]
+                    ),
+                ));
+            }
+        }
+        // The point of the line nearest to joint 1 (the farthest is an end).
+        let (a, b) = (t.start, t.end);
+        let (ux, uz) = (b[0] - a[0], b[1] - a[1]);
+        let len2 = ux * ux + uz * uz;
+        let f = if len2 > 0.0 {
+            (((mx - a[0]) * ux + (mz - a[1]) * uz) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let nearest = [a[0] + f * ux, a[1] + f * uz];
+        let d = dist(nearest);
+        if d < inner - slack {
+            return Err(ConfigError::invalid(
+                "trajectory",
+                format!(
+                    "the line passes ({:.4}, {:.4}) m, {d:.4} m from joint 1, inside the arm's inner reach of {inner:.4} m",
+                    nearest[0], nearest[1]
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The paper's Section V.2 experiment (Fig. 13): the floater pitched from 0 to -20 deg by
+    /// moving the ZMP target from -110 to -10 mm and the EE from (-210, 650) to (-60, 650) mm in
+    /// the earth frame, and back at 48 s, on the hydrostatic pitch model. The same file as
+    /// `config/pitch_experiment.toml` (a test pins it). Timings other than the 48 s are this
+    /// project's choice.
+    pub fn pitch_experiment() -> Config {
+        let mut c = Config::default();
+        c.controller.delta_x = -0.110;
+        c.trajectory = TrajectoryConfig {
+            source: TrajectorySource::Internal,
+            frame: Frame::Earth,
+            start: [-0.21, 0.65],
+            end: [-0.06, 0.65],
+            duration: 8.0,
+            start_time: 2.0,
+            return_time: Some(48.0),
+            delta_x_end: Some(-0.010),
+        };
+        c.simulation.q0 = None;
+        c.simulation.q1 = -0.7422;
+        c.simulation.t_end = 70.0;
+        c.simulation.pitch_model = PitchModel::Hydrostatic;
+        c
+    }
 }
+
+/// The shipped Section V.2 scenario (identical to [`Config::pitch_experiment`], a test pins it).
+pub const PITCH_EXPERIMENT_TOML: &str = include_str!("../config/pitch_experiment.toml");
 
 fn finite(field: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() {
@@ -626,8 +888,41 @@ mod tests {
         c.controller.w_limit.pop();
         assert_eq!(field_of(&c.to_toml_string()), "controller.w_limit");
         let mut c = Config::default();
-        c.simulation.q0[0] = 3.0;
+        c.simulation.q0 = Some(vec![3.0, 0.0, 0.0]);
         assert_eq!(field_of(&c.to_toml_string()), "simulation.q0[0]");
+        let mut c = Config::default();
+        c.trajectory.return_time = Some(1.0);
+        assert_eq!(field_of(&c.to_toml_string()), "trajectory.return_time");
+        let mut c = Config::default();
+        c.controller.braking_share = 1.5;
+        assert_eq!(field_of(&c.to_toml_string()), "controller.braking_share");
+    }
+
+    #[test]
+    fn an_unreachable_path_is_refused_with_the_distances() {
+        let mut c = Config::default();
+        c.trajectory.end = [1.0, 0.55];
+        let err = c.validate().unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("trajectory.end"), "{text}");
+        assert!(text.contains("1.0966 m"), "{text}");
+        assert!(text.contains("0.6800 m"), "{text}");
+        // An external source is checked at run time instead (status bit 32).
+        c.trajectory.source = TrajectorySource::External;
+        c.validate().unwrap();
+        // A line whose ends are in reach but that passes inside the inner reach.
+        let mut c = Config::default();
+        c.links[0].length = 0.6;
+        c.trajectory.start = [-0.05, 0.15];
+        c.trajectory.end = [0.05, 0.15];
+        let text = c.validate().unwrap_err().to_string();
+        assert!(text.contains("inner reach"), "{text}");
+    }
+
+    #[test]
+    fn shipped_pitch_experiment_equals_the_preset() {
+        let parsed = Config::from_toml_str(PITCH_EXPERIMENT_TOML).unwrap();
+        assert_eq!(parsed, Config::pitch_experiment());
     }
 
     #[test]
@@ -652,6 +947,10 @@ mod tests {
         for t in [TrajectorySource::Internal, TrajectorySource::External] {
             assert_eq!(TrajectorySource::from_code(t.code()), Some(t));
         }
+        for f in [Frame::Body, Frame::Earth] {
+            assert_eq!(Frame::from_code(f.code()), Some(f));
+        }
+        assert_eq!(Frame::from_code(2), None);
         assert_eq!(TrajectorySource::from_code(2), None);
     }
 }

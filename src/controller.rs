@@ -1,13 +1,15 @@
 //! The stateful controller: one object that the reference simulation, the FMU and the HIL runner
 //! step with measurements and read commands from.
 //!
-//! Each step (`dt`, normally 1 ms): sample the EE reference; evaluate the kinematics at the
-//! commanded configuration (the internal model, closed-loop inverse kinematics: the task error is
-//! taken there, so integration drift is corrected and servo lag does not enter the loop); form the
-//! task velocity `xdot_d + K e` (the feedback's speed capped for braking); add the null-space
-//! gradient of eq. (15) in RR and pitch-control modes, its rate limited by the joints'
-//! acceleration limits; resolve with damping and limits; integrate `q_cmd += qd dt`. Outputs
-//! refer to the end of the step, except `ee` and `ee_error`, which come from the measured joints.
+//! Each step (`dt`, normally 1 ms): sample the EE reference and the ZMP target; evaluate the
+//! kinematics at the commanded configuration (the internal model, closed-loop inverse kinematics:
+//! the task error is taken there, so integration drift is corrected and servo lag does not enter
+//! the loop); form the task velocity `xdot_d + K e` (the feedback's speed capped for braking; in
+//! the earth frame with the floater's pitch rate fed forward when the reference is); add the
+//! null-space gradient of eq. (15) in RR and pitch-feedback modes, shaped to approach the ZMP
+//! target without overshoot; resolve within the speed, acceleration and position limits of the
+//! total motion; integrate `q_cmd += qd dt`. Outputs refer to the end of the step, except `ee`,
+//! `ee_error` and `x_zmp_meas`, which come from the measured joints.
 //!
 //! No allocation and no I/O: every type here is fixed-size and `Copy`.
 
@@ -15,12 +17,14 @@ use core::fmt;
 
 use nalgebra::{SMatrix, SVector, Vector2};
 
-use crate::config::{Config, ConfigError, Mode, TrajectorySource};
+use crate::config::{Config, ConfigError, Frame, Mode, TrajectorySource};
 use crate::kinematics::{body_to_earth, Chain, Pose};
 use crate::performance::IndexParams;
 use crate::pitch_control::PitchController;
-use crate::redundancy::{self, Damping, Flags, JointBounds, JointState, Resolution};
-use crate::trajectory::Cubic;
+use crate::redundancy::{
+    self, Approach, Damping, Flags, JointBounds, JointState, NullSpaceTerm, Resolution,
+};
+use crate::trajectory::OutAndBack;
 use crate::trig::sin_cos;
 use crate::zmp::quasi_static_x;
 
@@ -33,8 +37,10 @@ pub struct Inputs<const N: usize> {
     pub pitch_meas: f64,
     /// Measured pitch rate \[rad/s\].
     pub pitch_rate_meas: f64,
-    /// External EE reference `(ee_x_ref, ee_z_ref)`, body frame \[m\].
+    /// External EE reference `(ee_x_ref, ee_z_ref)`, in the trajectory's frame \[m\].
     pub ee_ref: [f64; 2],
+    /// External ZMP target `delta_x_ref` (external trajectory source) \[m\].
+    pub delta_x_ref: f64,
     /// Pitch setpoint (pitch-control mode) \[rad\].
     pub pitch_ref: f64,
 }
@@ -46,6 +52,7 @@ impl<const N: usize> Default for Inputs<N> {
             pitch_meas: 0.0,
             pitch_rate_meas: 0.0,
             ee_ref: [0.0; 2],
+            delta_x_ref: 0.0,
             pitch_ref: 0.0,
         }
     }
@@ -64,6 +71,8 @@ pub enum InputName {
     EeXRef,
     /// `ee_z_ref`.
     EeZRef,
+    /// `delta_x_ref`.
+    DeltaXRef,
     /// `pitch_ref`.
     PitchRef,
 }
@@ -76,6 +85,7 @@ impl fmt::Display for InputName {
             InputName::PitchRateMeas => f.write_str("pitch_rate_meas"),
             InputName::EeXRef => f.write_str("ee_x_ref"),
             InputName::EeZRef => f.write_str("ee_z_ref"),
+            InputName::DeltaXRef => f.write_str("delta_x_ref"),
             InputName::PitchRef => f.write_str("pitch_ref"),
         }
     }
@@ -89,6 +99,65 @@ pub struct NonFiniteInput {
     pub name: InputName,
     /// Its value.
     pub value: f64,
+}
+
+/// The most internal steps one call of [`Controller::advance`] takes: a communication step
+/// longer than `MAX_SUBSTEPS * internal_step` (100 s at the default 1 ms) is refused rather
+/// than blocking the caller (about 20 ms of computing at this bound).
+pub const MAX_SUBSTEPS: u64 = 100_000;
+
+/// A step the controller refuses; its state is left as it was.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum StepError {
+    /// A non-finite input (the status output's `INPUT_REFUSED` bit is set).
+    #[error(transparent)]
+    Input(#[from] NonFiniteInput),
+    /// A time argument that is not finite.
+    #[error("time `{name}` must be finite, got {value}")]
+    Time {
+        /// The argument's name (`t`, `t0`).
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A step size that is not positive and finite.
+    #[error("step size `{name}` must be positive and finite, got {value}")]
+    StepSize {
+        /// The argument's name (`h`, `dt`).
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// A communication step that needs more than [`MAX_SUBSTEPS`] internal steps.
+    #[error(
+        "step size `h` = {h} s needs {substeps} internal steps of {internal_step} s, more than the {max} one call may take: use shorter communication steps"
+    )]
+    TooManySubsteps {
+        /// The communication step \[s\].
+        h: f64,
+        /// The configured internal step \[s\].
+        internal_step: f64,
+        /// The internal steps it would need.
+        substeps: f64,
+        /// [`MAX_SUBSTEPS`].
+        max: u64,
+    },
+}
+
+fn check_time(name: &'static str, value: f64) -> Result<(), StepError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(StepError::Time { name, value })
+    }
+}
+
+fn check_step(name: &'static str, value: f64) -> Result<(), StepError> {
+    if value > 0.0 && value.is_finite() {
+        Ok(())
+    } else {
+        Err(StepError::StepSize { name, value })
+    }
 }
 
 impl<const N: usize> Inputs<N> {
@@ -108,6 +177,7 @@ impl<const N: usize> Inputs<N> {
         bad(InputName::PitchRateMeas, self.pitch_rate_meas)?;
         bad(InputName::EeXRef, self.ee_ref[0])?;
         bad(InputName::EeZRef, self.ee_ref[1])?;
+        bad(InputName::DeltaXRef, self.delta_x_ref)?;
         bad(InputName::PitchRef, self.pitch_ref)
     }
 }
@@ -119,15 +189,18 @@ pub struct Outputs<const N: usize> {
     pub q_cmd: [f64; N],
     /// Commanded joint rates `qd_cmd_i` \[rad/s\].
     pub qd_cmd: [f64; N],
-    /// ZMP x from the floater's CG, quasi-static eq. (11), earth frame \[m\].
+    /// ZMP x from the floater's CG, quasi-static eq. (11), earth frame, of the commanded joints
+    /// at the measured pitch: what the controller drives to the target \[m\].
     pub x_zmp: f64,
+    /// The same of the measured joints: what the rig does \[m\].
+    pub x_zmp_meas: f64,
     /// The performance index (15) \[1\].
     pub xi: f64,
     /// The ZMP target in force (delta_x, or the pitch law's output) \[m\].
     pub delta_x: f64,
-    /// EE position from the measured joints, body frame \[m\].
+    /// EE position from the measured joints, in the trajectory's frame \[m\].
     pub ee: [f64; 2],
-    /// EE reference, body frame \[m\].
+    /// EE reference, in the trajectory's frame \[m\].
     pub ee_des: [f64; 2],
     /// `|ee_des - ee|` over the task coordinates \[m\].
     pub ee_error: f64,
@@ -143,6 +216,7 @@ impl<const N: usize> Default for Outputs<N> {
             q_cmd: [0.0; N],
             qd_cmd: [0.0; N],
             x_zmp: 0.0,
+            x_zmp_meas: 0.0,
             xi: 0.0,
             delta_x: 0.0,
             ee: [0.0; 2],
@@ -161,10 +235,14 @@ pub struct ControllerState<const N: usize> {
     pub time: f64,
     /// Commanded joint angles \[rad\].
     pub q_cmd: [f64; N],
+    /// The joint rates of the last internal step \[rad/s\] (the acceleration limit's reference).
+    pub qd_prev: [f64; N],
     /// The null-space part of the joint rates of the last internal step \[rad/s\].
     pub null_prev: [f64; N],
     /// Pitch-law integrator \[rad s\].
     pub pitch_integral: f64,
+    /// Pitch-law offset `delta_x0` in force \[m\].
+    pub pitch_offset: f64,
     /// Last external reference and the velocity estimated from it.
     pub external_ref: [f64; 2],
     /// Velocity feed-forward of the external reference \[m/s\].
@@ -232,14 +310,14 @@ impl<const N: usize> Poses<N> {
         self.cmd = k;
     }
 
-    /// The EE position of `q` (the measured joints), from a kept pose when `q` is exactly one.
-    fn ee_of(&self, chain: &Chain<N>, q: &[f64; N]) -> Vector2<f64> {
+    /// The kinematics of `q` (the measured joints), a kept one when `q` is exactly one.
+    fn of(&self, chain: &Chain<N>, q: &[f64; N]) -> Kinematics<N> {
         for k in 0..2 {
             if self.keys[k] == *q {
-                return self.slots[k].pose.ee;
+                return self.slots[k];
             }
         }
-        chain.forward(&SVector::from(*q)).ee
+        Kinematics::of(chain, q)
     }
 }
 
@@ -262,8 +340,10 @@ impl<const N: usize> Default for ControllerState<N> {
         ControllerState {
             time: 0.0,
             q_cmd: [0.0; N],
+            qd_prev: [0.0; N],
             null_prev: [0.0; N],
             pitch_integral: 0.0,
+            pitch_offset: 0.0,
             external_ref: [0.0; 2],
             external_ref_vel: [0.0; 2],
             external_ref_valid: false,
@@ -280,8 +360,10 @@ impl<const N: usize> ControllerState<N> {
         let o = &self.outputs;
         put(self.time);
         self.q_cmd.iter().for_each(|&x| put(x));
+        self.qd_prev.iter().for_each(|&x| put(x));
         self.null_prev.iter().for_each(|&x| put(x));
         put(self.pitch_integral);
+        put(self.pitch_offset);
         self.external_ref.iter().for_each(|&x| put(x));
         self.external_ref_vel.iter().for_each(|&x| put(x));
         put(if self.external_ref_valid { 1.0 } else { 0.0 });
@@ -308,8 +390,10 @@ impl<const N: usize> ControllerState<N> {
             ..ControllerState::default()
         };
         array(&mut next, &mut s.q_cmd)?;
+        array(&mut next, &mut s.qd_prev)?;
         array(&mut next, &mut s.null_prev)?;
         s.pitch_integral = next()?;
+        s.pitch_offset = next()?;
         array(&mut next, &mut s.external_ref)?;
         array(&mut next, &mut s.external_ref_vel)?;
         s.external_ref_valid = match next()? {
@@ -333,11 +417,12 @@ impl<const N: usize> ControllerState<N> {
 }
 
 /// The scalar outputs, in the order of the state's word layout.
-fn output_scalars<const N: usize>(o: &mut Outputs<N>) -> [&mut f64; 9] {
+fn output_scalars<const N: usize>(o: &mut Outputs<N>) -> [&mut f64; 10] {
     let [ee_x, ee_z] = &mut o.ee;
     let [des_x, des_z] = &mut o.ee_des;
     [
         &mut o.x_zmp,
+        &mut o.x_zmp_meas,
         &mut o.xi,
         &mut o.delta_x,
         ee_x,
@@ -358,13 +443,20 @@ pub struct Controller<const N: usize> {
     index: IndexParams<N>,
     mode: Mode,
     kappa: f64,
-    delta_x: f64,
     k_task: f64,
     task_accel: f64,
     internal_step: f64,
+    /// The joint accelerations the self-motion's approach brakes with.
+    braking_accel: SVector<f64, N>,
     total_mass: f64,
+    /// The arm's reach from joint 1, `(inner, outer)` \[m\].
+    reach: (f64, f64),
     source: TrajectorySource,
-    trajectory: Cubic<2>,
+    frame: Frame,
+    trajectory: OutAndBack<2>,
+    /// The ZMP target's schedule, or `None` for the constant `delta_x`.
+    zmp_target: Option<OutAndBack<1>>,
+    delta_x: f64,
     pitch: PitchController,
     state: ControllerState<N>,
     poses: Poses<N>,
@@ -384,6 +476,7 @@ impl<const N: usize> Controller<N> {
         let q_min: [f64; N] = core::array::from_fn(|i| config.links[i].q_min);
         let q_max: [f64; N] = core::array::from_fn(|i| config.links[i].q_max);
         let w_limit: [f64; N] = core::array::from_fn(|i| c.w_limit[i]);
+        let qdd_max = SVector::from_fn(|i, _| config.links[i].qdd_max);
         let t = &config.trajectory;
         Ok(Controller {
             chain,
@@ -391,7 +484,7 @@ impl<const N: usize> Controller<N> {
                 q_min: SVector::from(q_min),
                 q_max: SVector::from(q_max),
                 qd_max: SVector::from_fn(|i, _| config.links[i].qd_max),
-                qdd_max: SVector::from_fn(|i, _| config.links[i].qdd_max),
+                qdd_max,
             },
             damping: Damping {
                 sigma_threshold: c.sigma_threshold,
@@ -400,18 +493,31 @@ impl<const N: usize> Controller<N> {
             index: IndexParams::new(c.w_zmp, w_limit, &q_min, &q_max),
             mode: c.mode,
             kappa: c.kappa,
-            delta_x: c.delta_x,
             k_task: c.k_task,
             task_accel: c.task_accel,
             internal_step: c.internal_step,
+            braking_accel: qdd_max * c.braking_share,
             total_mass: config.floater.mass + chain.arm_mass(),
+            reach: config.reach(),
             source: t.source,
-            trajectory: Cubic::rest_to_rest(
+            frame: t.frame,
+            trajectory: OutAndBack::new(
                 t.start_time,
-                t.start_time + t.duration,
+                t.duration,
                 Vector2::from(t.start),
                 Vector2::from(t.end),
+                t.return_time,
             ),
+            zmp_target: t.delta_x_end.map(|end| {
+                OutAndBack::new(
+                    t.start_time,
+                    t.duration,
+                    SVector::from([c.delta_x]),
+                    SVector::from([end]),
+                    t.return_time,
+                )
+            }),
+            delta_x: c.delta_x,
             pitch: PitchController::new(config.pitch_control),
             state: ControllerState::default(),
             poses: Poses::at(&chain, &[0.0; N]),
@@ -429,31 +535,38 @@ impl<const N: usize> Controller<N> {
         self.mode
     }
 
-    /// Starts at `t0` from the measured joints: `q_cmd = q_meas` (clamped into the limits).
-    pub fn initialize(
-        &mut self,
-        t0: f64,
-        inputs: &Inputs<N>,
-    ) -> Result<&Outputs<N>, NonFiniteInput> {
+    /// The arm's reach from joint 1, `(inner, outer)` \[m\] (what bit 32 is judged against).
+    pub fn reach(&self) -> (f64, f64) {
+        self.reach
+    }
+
+    /// Starts at `t0` from the measured joints, at rest: `q_cmd = q_meas` (clamped into the
+    /// limits). In pitch-feedback mode the law's offset is taken from the measured state unless
+    /// the config gives it.
+    pub fn initialize(&mut self, t0: f64, inputs: &Inputs<N>) -> Result<&Outputs<N>, StepError> {
+        check_time("t0", t0)?;
         inputs.check()?;
+        self.state = ControllerState::default();
         self.state.time = t0;
         for i in 0..N {
             self.state.q_cmd[i] =
                 inputs.q_meas[i].clamp(self.bounds.q_min[i], self.bounds.q_max[i]);
         }
         self.poses = Poses::at(&self.chain, &self.state.q_cmd);
-        self.state.null_prev = [0.0; N];
+        self.last_reference = (f64::NAN, Vector2::zeros());
         self.pitch.set_integral(0.0);
+        let x_zmp_meas = self.x_zmp_of(&self.poses.of(&self.chain, &inputs.q_meas), inputs);
+        self.pitch.initialize_offset(x_zmp_meas, inputs.pitch_meas);
+        self.state.pitch_offset = self.pitch.offset();
         self.state.external_ref = inputs.ee_ref;
-        self.state.external_ref_vel = [0.0; 2];
         self.state.external_ref_valid = true;
         let delta = match self.mode {
             Mode::PitchControl => self.pitch_target_preview(inputs),
-            _ => self.delta_x,
+            _ => self.zmp_target_at(t0, inputs).0,
         };
         let step = StepResult {
             qd: SVector::zeros(),
-            ee_des: self.reference(t0).0,
+            ee_des: self.reference(t0, inputs.pitch_meas).0,
             delta,
             flags: Flags::default(),
         };
@@ -461,23 +574,36 @@ impl<const N: usize> Controller<N> {
         Ok(&self.state.outputs)
     }
 
-    /// Advances by a communication step `h`, in equal internal sub-steps no longer than the
-    /// configured internal step. The inputs are held over the step. On a refused input nothing
-    /// changes but the `INPUT_REFUSED` bit of the status output.
+    /// Advances by a communication step `h` from `t`, in equal internal sub-steps no longer than
+    /// the configured internal step (at most [`MAX_SUBSTEPS`]). The inputs are held over the
+    /// step. A non-finite `t`, a step that is not positive and finite or too long, or a
+    /// non-finite input is refused and changes nothing (a refused input sets the
+    /// `INPUT_REFUSED` bit of the status output, which the next good step clears).
     pub fn advance(
         &mut self,
         t: f64,
         h: f64,
         inputs: &Inputs<N>,
-    ) -> Result<&Outputs<N>, NonFiniteInput> {
+    ) -> Result<&Outputs<N>, StepError> {
+        check_time("t", t)?;
+        check_step("h", h)?;
+        let n = ((h / self.internal_step) - 1e-9).ceil().max(1.0);
+        if !(n <= MAX_SUBSTEPS as f64) {
+            return Err(StepError::TooManySubsteps {
+                h,
+                internal_step: self.internal_step,
+                substeps: n,
+                max: MAX_SUBSTEPS,
+            });
+        }
         if let Err(e) = inputs.check() {
             self.state.outputs.status |= Flags::INPUT_REFUSED;
-            return Err(e);
+            return Err(e.into());
         }
         if self.source == TrajectorySource::External {
             // Velocity feed-forward: backward difference of the reference over the last step.
             let s = &mut self.state;
-            if s.external_ref_valid && h > 0.0 {
+            if s.external_ref_valid {
                 s.external_ref_vel = [
                     (inputs.ee_ref[0] - s.external_ref[0]) / h,
                     (inputs.ee_ref[1] - s.external_ref[1]) / h,
@@ -486,13 +612,12 @@ impl<const N: usize> Controller<N> {
             s.external_ref = inputs.ee_ref;
             s.external_ref_valid = true;
         }
-        let n = ((h / self.internal_step) - 1e-9).ceil().max(1.0);
         let dt = h / n;
         let steps = n as u64;
         let mut flags = Flags::default();
         let mut last = None;
         for k in 0..steps {
-            let r = self.step(t + dt * k as f64, dt, inputs);
+            let r = self.step_unchecked(t + dt * k as f64, dt, inputs);
             flags.0 |= r.flags.0;
             last = Some(r);
         }
@@ -505,8 +630,8 @@ impl<const N: usize> Controller<N> {
         Ok(&self.state.outputs)
     }
 
-    /// The desired EE position and velocity at `t` (body frame).
-    fn reference(&self, t: f64) -> (Vector2<f64>, Vector2<f64>) {
+    /// The desired EE position and velocity at `t`, in the trajectory's frame.
+    fn reference(&self, t: f64, _pitch: f64) -> (Vector2<f64>, Vector2<f64>) {
         match self.source {
             TrajectorySource::Internal => {
                 let s = self.trajectory.sample(t);
@@ -516,6 +641,20 @@ impl<const N: usize> Controller<N> {
                 Vector2::from(self.state.external_ref),
                 Vector2::from(self.state.external_ref_vel),
             ),
+        }
+    }
+
+    /// The ZMP target at `t` and its rate.
+    fn zmp_target_at(&self, t: f64, inputs: &Inputs<N>) -> (f64, f64) {
+        match self.source {
+            TrajectorySource::Internal => match &self.zmp_target {
+                Some(schedule) => {
+                    let s = schedule.sample(t);
+                    (s.pos[0], s.vel[0])
+                }
+                None => (self.delta_x, 0.0),
+            },
+            TrajectorySource::External => (inputs.delta_x_ref, 0.0),
         }
     }
 
@@ -532,13 +671,29 @@ impl<const N: usize> Controller<N> {
 
     /// One internal step from `t` to `t + dt`: the controller's real-time core (benchmarked).
     /// It updates the commanded configuration but not the outputs, which [`Controller::advance`]
-    /// computes once per communication step. Inputs must have passed [`Inputs::check`].
-    pub fn step(&mut self, t: f64, dt: f64, inputs: &Inputs<N>) -> StepResult<N> {
+    /// computes once per communication step. Refuses what `advance` refuses (but takes any
+    /// `dt > 0`, with no sub-steps), changing nothing.
+    pub fn step(
+        &mut self,
+        t: f64,
+        dt: f64,
+        inputs: &Inputs<N>,
+    ) -> Result<StepResult<N>, StepError> {
+        check_time("t", t)?;
+        check_step("dt", dt)?;
+        inputs.check()?;
+        Ok(self.step_unchecked(t, dt, inputs))
+    }
+
+    fn step_unchecked(&mut self, t: f64, dt: f64, inputs: &Inputs<N>) -> StepResult<N> {
         let t1 = t + dt;
         let q = SVector::from(self.state.q_cmd);
         let kin = self.poses.cmd();
         let pose = &kin.pose;
         let jac = self.chain.ee_jacobian(pose);
+        let pitch = inputs.pitch_meas;
+        let pitch_rate = inputs.pitch_rate_meas;
+        let (s, c) = sin_cos(pitch);
         // Discrete closed-loop inverse kinematics: the error is taken now, at t, and the
         // feed-forward is the reference's secant over the step, so that the error decays by
         // (1 - K dt) per step instead of settling at one step of motion, v dt.
@@ -546,69 +701,96 @@ impl<const N: usize> Controller<N> {
         // time: kept, not sampled again).
         let pos_now = match self.last_reference {
             (t_kept, pos) if t_kept == t && self.source == TrajectorySource::Internal => pos,
-            _ => self.reference(t).0,
+            _ => self.reference(t, pitch).0,
         };
-        let (pos_d, vel_ref) = self.reference(t1);
+        let (pos_d, vel_ref) = self.reference(t1, pitch);
         self.last_reference = (t1, pos_d);
         let vel_d = match self.source {
             TrajectorySource::Internal => (pos_d - pos_now) * (1.0 / dt),
             TrajectorySource::External => vel_ref,
         };
-        let pitch = inputs.pitch_meas;
 
-        let mut delta = self.delta_x;
-        let gamma = match self.mode {
-            Mode::PseudoInverse => SVector::zeros(),
-            _ => {
-                // eq. (16): gamma = -kappa grad Xi, at the commanded configuration, with the
-                // quasi-static ZMP of eq. (11) in the earth frame (measured pitch).
-                let (moment, dx, dz) = (kin.moment, kin.d_moment_x, kin.d_moment_z);
-                let (s, c) = sin_cos(pitch);
-                let x_zmp = quasi_static_x(self.total_mass, c * moment.x + s * moment.y);
-                let dxzmp = (dx * c + dz * s) / self.total_mass;
-                if self.mode == Mode::PitchControl {
-                    delta = self.pitch.update(
-                        inputs.pitch_ref,
-                        pitch,
-                        inputs.pitch_rate_meas,
-                        x_zmp,
-                        dt,
-                    );
-                }
-                -self.index.gradient(x_zmp, delta, &dxzmp, &q) * self.kappa
-            }
+        // The quasi-static ZMP of eq. (11) in the earth frame (measured pitch), its gradient
+        // and its rate of change with the pitch.
+        let (moment, dx, dz) = (kin.moment, kin.d_moment_x, kin.d_moment_z);
+        let inv_mass = 1.0 / self.total_mass;
+        let x_zmp = (c * moment.x + s * moment.y) * inv_mass;
+        let dxzmp = (dx * c + dz * s) * inv_mass;
+        let dxzmp_dpitch = (c * moment.y - s * moment.x) * inv_mass;
+        let (delta, delta_rate) = match self.mode {
+            Mode::PitchControl => (
+                self.pitch
+                    .update(inputs.pitch_ref, pitch, pitch_rate, x_zmp, dt),
+                0.0,
+            ),
+            _ => self.zmp_target_at(t1, inputs),
+        };
+        let term = match self.mode {
+            Mode::PseudoInverse => None,
+            _ => Some(NullSpaceTerm {
+                // eq. (16): gamma = -kappa grad Xi, at the commanded configuration.
+                gamma: -self.index.gradient(x_zmp, delta, &dxzmp, &q) * self.kappa,
+                approach: Some(Approach {
+                    gradient: dxzmp,
+                    error: x_zmp - delta,
+                    drift: dxzmp_dpitch * pitch_rate - delta_rate,
+                    accel: self.braking_accel,
+                }),
+            }),
         };
 
         let joints = JointState {
             q,
             dt,
+            qd_prev: SVector::from(self.state.qd_prev),
             null_prev: SVector::from(self.state.null_prev),
         };
+        let mut flags = Flags::default();
         let res: Resolution<N> = match self.mode {
             Mode::PseudoInverse | Mode::RedundancyResolution => {
-                let v = vel_d + self.feedback(&(pos_now - pose.ee));
-                if self.mode == Mode::PseudoInverse {
-                    redundancy::pseudo_inverse(&jac, &v, &joints, &self.bounds, &self.damping)
-                } else {
-                    redundancy::resolve(&jac, &v, &gamma, &joints, &self.bounds, &self.damping)
+                let v = match self.frame {
+                    Frame::Body => vel_d + self.feedback(&(pos_now - pose.ee)),
+                    Frame::Earth => {
+                        // p_E = R p_b: J qd = R^T (pdot_E + K e_E) - theta' (z_b, -x_b), the
+                        // floater's own rotation fed forward (R^T dR/dtheta = [[0, 1], [-1, 0]]).
+                        let ee_earth = body_to_earth(pitch, &pose.ee);
+                        let w = vel_d + self.feedback(&(pos_now - ee_earth));
+                        Vector2::new(c * w.x - s * w.y, s * w.x + c * w.y)
+                            - Vector2::new(pose.ee.y, -pose.ee.x) * pitch_rate
+                    }
+                };
+                if !self.reachable(&pos_d, pitch) {
+                    flags.0 |= Flags::OUT_OF_REACH;
                 }
+                redundancy::resolve(
+                    &jac,
+                    &v,
+                    term.as_ref(),
+                    &joints,
+                    &self.bounds,
+                    &self.damping,
+                )
             }
             Mode::PitchControl => {
                 // Depth task in the earth frame: the reference's z is the EE depth below the
                 // floater's CG, z_E = -sin(theta) x_b + cos(theta) z_b. The floater's own pitch
                 // rate moves z_E by -theta' x_E; the joints cancel it (feed-forward).
-                let (s, c) = sin_cos(pitch);
                 let ee_earth = body_to_earth(pitch, &pose.ee);
                 let mut j1 = SMatrix::<f64, 1, N>::zeros();
                 for k in 0..N {
                     j1[(0, k)] = -s * jac[(0, k)] + c * jac[(1, k)];
                 }
                 let e = SVector::<f64, 1>::new(pos_now.y - ee_earth.y);
-                let v = SVector::<f64, 1>::new(vel_d.y + inputs.pitch_rate_meas * ee_earth.x)
-                    + self.feedback(&e);
-                redundancy::resolve(&j1, &v, &gamma, &joints, &self.bounds, &self.damping)
+                let v =
+                    SVector::<f64, 1>::new(vel_d.y + pitch_rate * ee_earth.x) + self.feedback(&e);
+                let mount_depth = body_to_earth(pitch, &self.chain.mount).y;
+                if (pos_d.y - mount_depth).abs() > self.reach.1 {
+                    flags.0 |= Flags::OUT_OF_REACH;
+                }
+                redundancy::resolve(&j1, &v, term.as_ref(), &joints, &self.bounds, &self.damping)
             }
         };
+        flags.0 |= res.flags.0;
 
         let mut q_next = q + res.qd * dt;
         for i in 0..N {
@@ -617,6 +799,7 @@ impl<const N: usize> Controller<N> {
         let q_next: [f64; N] = q_next.into();
         self.poses.advance(&self.chain, &q_next);
         self.state.q_cmd = q_next;
+        self.state.qd_prev = res.qd.into();
         self.state.null_prev = res.null.into();
         self.state.time = t1;
         self.state.pitch_integral = self.pitch.integral();
@@ -624,8 +807,23 @@ impl<const N: usize> Controller<N> {
             qd: res.qd,
             ee_des: pos_d,
             delta,
-            flags: res.flags,
+            flags,
         }
+    }
+
+    /// Whether an EE reference (in the trajectory's frame) is within the arm's reach from
+    /// joint 1 (squared distances: no square root in the step).
+    fn reachable(&self, p: &Vector2<f64>, pitch: f64) -> bool {
+        let body = match self.frame {
+            Frame::Body => *p,
+            Frame::Earth => {
+                let (s, c) = sin_cos(pitch);
+                Vector2::new(c * p.x - s * p.y, s * p.x + c * p.y)
+            }
+        };
+        let d2 = (body - self.chain.mount).norm_squared();
+        let (inner, outer) = self.reach;
+        d2 <= outer * outer * (1.0 + 1e-12) && d2 >= inner * inner * (1.0 - 1e-12)
     }
 
     /// Task feedback `K e`, its speed capped at `sqrt(2 a |e|)` (the speed from which the task
@@ -642,32 +840,49 @@ impl<const N: usize> Controller<N> {
         e * ((two_a * n).sqrt() / n)
     }
 
+    /// The quasi-static x_zmp of a configuration's kinematics at the measured pitch.
+    fn x_zmp_of(&self, kin: &Kinematics<N>, inputs: &Inputs<N>) -> f64 {
+        quasi_static_x(
+            self.total_mass,
+            body_to_earth(inputs.pitch_meas, &kin.moment).x,
+        )
+    }
+
     /// The outputs at the commanded configuration (with measured pitch and joints).
     fn outputs(&self, step: &StepResult<N>, inputs: &Inputs<N>) -> Outputs<N> {
         let q = &SVector::from(self.state.q_cmd);
         let pos_d = step.ee_des;
         let delta = step.delta;
         let kin = self.poses.cmd();
-        let (pose, moment) = (&kin.pose, kin.moment);
-        let x_zmp = quasi_static_x(self.total_mass, body_to_earth(inputs.pitch_meas, &moment).x);
-        let measured = self.poses.ee_of(&self.chain, &inputs.q_meas);
-        let (ee_des, ee_error) = match self.mode {
-            Mode::PitchControl => {
+        let pose = &kin.pose;
+        let pitch = inputs.pitch_meas;
+        let x_zmp = self.x_zmp_of(kin, inputs);
+        let measured = self.poses.of(&self.chain, &inputs.q_meas);
+        let x_zmp_meas = self.x_zmp_of(&measured, inputs);
+        let ee_body = measured.pose.ee;
+        let (ee, ee_des, ee_error) = match (self.mode, self.frame) {
+            (Mode::PitchControl, _) => {
                 // The x of the EE is free in this mode: report the commanded one as "desired";
                 // z is the depth in the earth frame.
-                let depth = body_to_earth(inputs.pitch_meas, &measured).y;
-                (Vector2::new(pose.ee.x, pos_d.y), (pos_d.y - depth).abs())
+                let ee = body_to_earth(pitch, &ee_body);
+                let cmd = body_to_earth(pitch, &pose.ee);
+                (ee, Vector2::new(cmd.x, pos_d.y), (pos_d.y - ee.y).abs())
             }
-            _ => (pos_d, (pos_d - measured).norm()),
+            (_, Frame::Body) => (ee_body, pos_d, (pos_d - ee_body).norm()),
+            (_, Frame::Earth) => {
+                let ee = body_to_earth(pitch, &ee_body);
+                (ee, pos_d, (pos_d - ee).norm())
+            }
         };
         let sigma_min = redundancy::smallest_singular_value(&self.chain.ee_jacobian(pose));
         Outputs {
             q_cmd: (*q).into(),
             qd_cmd: step.qd.into(),
             x_zmp,
+            x_zmp_meas,
             xi: self.index.total(x_zmp, delta, q),
             delta_x: delta,
-            ee: measured.into(),
+            ee: ee.into(),
             ee_des: ee_des.into(),
             ee_error,
             sigma_min,
@@ -684,6 +899,7 @@ impl<const N: usize> Controller<N> {
     pub fn state(&self) -> ControllerState<N> {
         let mut s = self.state;
         s.pitch_integral = self.pitch.integral();
+        s.pitch_offset = self.pitch.offset();
         s
     }
 
@@ -691,6 +907,8 @@ impl<const N: usize> Controller<N> {
     pub fn set_state(&mut self, state: &ControllerState<N>) {
         self.state = *state;
         self.pitch.set_integral(state.pitch_integral);
+        self.pitch.set_offset(state.pitch_offset);
         self.poses = Poses::at(&self.chain, &self.state.q_cmd);
+        self.last_reference = (f64::NAN, Vector2::zeros());
     }
 }

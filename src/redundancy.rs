@@ -1,7 +1,9 @@
 //! Redundancy resolution: the pseudo-inverse (17), the gradient projection method (8), (9), (16),
 //! and what a real controller needs on top of the paper: damped least squares near singular
-//! configurations, and joint position and speed limits that keep the primary task wherever that
-//! is feasible (in the spirit of Flacco et al.'s saturation in the null space).
+//! configurations; joint position, speed and acceleration limits that hold for the total motion
+//! and keep the primary task wherever that is feasible (in the spirit of Flacco et al.'s
+//! saturation in the null space); and a self-motion that approaches the ZMP target without
+//! overshoot ([`Approach`]).
 //!
 //! Generic over the task size `M` (2 for the EE position, 1 for the depth of pitch control, 3 with
 //! the EE orientation) and the number of joints `N`. Every matrix is fixed-size: no allocation.
@@ -15,15 +17,17 @@ pub struct Flags(pub u32);
 impl Flags {
     /// Damped least squares was active (the smallest singular value was below the threshold).
     pub const DAMPING_ACTIVE: u32 = 1;
-    /// A joint was held at a position limit.
+    /// A position limit (or braking in time for one) changed the result.
     pub const JOINT_LIMIT_ACTIVE: u32 = 2;
-    /// A joint was held at its speed limit (or at the rate its acceleration limit allows).
+    /// A speed or acceleration bound changed the result: a joint held at one, the self-motion
+    /// scaled down to fit, or the task slowed.
     pub const VELOCITY_SATURATED: u32 = 4;
     /// An input was refused (non-finite); set by the controller, never here.
     pub const INPUT_REFUSED: u32 = 8;
-    /// The primary task could not be kept within the limits: the null-space term was dropped or
-    /// the task velocity scaled down.
+    /// The primary task could not be kept within the limits: it was slowed.
     pub const TASK_INFEASIBLE: u32 = 16;
+    /// The EE reference is out of the arm's reach (set by the controller, never here).
+    pub const OUT_OF_REACH: u32 = 32;
 
     /// Is the flag `bit` set?
     pub fn has(self, bit: u32) -> bool {
@@ -44,8 +48,9 @@ pub struct JointBounds<const N: usize> {
     pub q_max: SVector<f64, N>,
     /// Symmetric speed limits \[rad/s\].
     pub qd_max: SVector<f64, N>,
-    /// Symmetric acceleration limits \[rad/s^2\]: joints approaching a position limit are slowed
-    /// so that they could brake to rest at it, `|qd| <= sqrt(2 qdd_max d)` at a distance `d`.
+    /// Symmetric acceleration limits \[rad/s^2\]: the commanded rates change by at most
+    /// `qdd_max dt` per step, and joints approaching a position limit are slowed so that they can
+    /// brake to rest at it.
     pub qdd_max: SVector<f64, N>,
 }
 
@@ -74,7 +79,8 @@ impl Damping {
 /// The outcome of one resolution.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Resolution<const N: usize> {
-    /// Joint rates \[rad/s\], inside the bounds.
+    /// Joint rates \[rad/s\], inside the bounds: speed, acceleration (against
+    /// [`JointState::qd_prev`]) and position.
     pub qd: SVector<f64, N>,
     /// Smallest singular value of the full Jacobian.
     pub sigma_min: f64,
@@ -218,67 +224,167 @@ pub fn pseudo_inverse<const M: usize, const N: usize>(
     bounds: &JointBounds<N>,
     damping: &Damping,
 ) -> Resolution<N> {
-    resolve(jac, v, &SVector::zeros(), joints, bounds, damping)
+    resolve(jac, v, None, joints, bounds, damping)
 }
 
-/// Where the joints are, the length of the step to resolve, and the self-motion so far.
+/// Where the joints are and how they were moving: what the limits of the next step depend on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointState<const N: usize> {
     /// Joint angles \[rad\].
     pub q: SVector<f64, N>,
     /// Step length \[s\].
     pub dt: f64,
-    /// The null-space part of the previous step's rates, [`Resolution::null`] \[rad/s\]. The
-    /// null-space term may differ from it by at most `qdd_max dt` per joint: without this the
-    /// self-motion starts and stops with a step in joint speed, whose accelerations move the
-    /// true (dynamic) ZMP by centimetres.
+    /// The total joint rates commanded in the previous step \[rad/s\]. This step's rates stay
+    /// within `qdd_max dt` of them: the acceleration limit holds for the whole motion, task and
+    /// self-motion together. Zero at rest.
+    pub qd_prev: SVector<f64, N>,
+    /// The null-space part of the previous step's rates, [`Resolution::null`] \[rad/s\]: the
+    /// self-motion continues from it (re-projected onto this step's null space) towards the
+    /// gradient step.
     pub null_prev: SVector<f64, N>,
 }
 
-/// The gradient projection method, eqs. (8), (9), (16): `qd = J# v + (I - J# J) gamma`, with
-/// `gamma = -kappa grad Xi` given by the caller, damped least squares, and the limits.
+impl<const N: usize> JointState<N> {
+    /// At rest at `q`.
+    pub fn at_rest(q: SVector<f64, N>, dt: f64) -> Self {
+        JointState {
+            q,
+            dt,
+            qd_prev: SVector::zeros(),
+            null_prev: SVector::zeros(),
+        }
+    }
+}
+
+/// The null-space term of eq. (8).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NullSpaceTerm<const N: usize> {
+    /// `gamma = -kappa grad Xi`, eq. (16) \[rad/s\].
+    pub gamma: SVector<f64, N>,
+    /// How the self-motion approaches the minimum of the index's ZMP term; `None`: the plain
+    /// gradient step (still within the limits).
+    pub approach: Option<Approach<N>>,
+}
+
+/// Braking-distance shaping of the self-motion (this project's addition to the GPM).
 ///
-/// Limits become rate bounds for this step, `lo <= qd <= hi`, from the speed, acceleration and
-/// position limits (see `RateBounds::new`). While a free joint leaves its bounds, the worst one is held at
-/// its bound and the rest re-solve the task around it (its column removed from J, its share of
-/// the task subtracted). If the free joints can no longer carry the task, the task is solved
-/// alone and the null-space term scaled down until it fits; if the task alone does not fit
-/// either, the task velocity is scaled down and `TASK_INFEASIBLE` is reported.
+/// The gradient step of (16) is fast (its rate, `kappa W_p1 g^T P g`, is about 200 1/s with the
+/// defaults) and the joints can only accelerate at `qdd_max`: a self-motion that starts at the
+/// acceleration limit and follows the gradient arrives with speed and overshoots, ringing like an
+/// under-damped oscillator. So the null-space step is scaled down, never reversed, until the
+/// rate at which it closes the ZMP error `e = x_zmp - Delta_x` is at most
+///
+/// ```text
+/// v(e) = sqrt(2 A |e| + c^2) - c,   c = A / lambda,
+/// ```
+///
+/// the speed from which `e` can still be braked to zero at a deceleration `A`: linear
+/// (`lambda |e|`, the gradient step's own rate) very close to the target and `sqrt(2 A |e|)`
+/// further out, with `v dv/de < A` everywhere, so following it never needs more than `A`. `A` is
+/// what the joint accelerations `accel` (a share of `qdd_max`) give along the step's direction; the rest
+/// of the acceleration budget is left to the task and to the change of direction. The closing
+/// rate counted is the total one: the joints' task motion and the `drift` (the floater's pitch
+/// rate, a moving target) included.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Approach<const N: usize> {
+    /// `d e / d q` (the gradient of the quasi-static x_zmp) \[m/rad\].
+    pub gradient: SVector<f64, N>,
+    /// `e = x_zmp - Delta_x` \[m\].
+    pub error: f64,
+    /// The rate of `e` not caused by the joints \[m/s\].
+    pub drift: f64,
+    /// The joint accelerations the braking plans with: a share of `qdd_max` \[rad/s^2\].
+    pub accel: SVector<f64, N>,
+}
+
+impl<const N: usize> Approach<N> {
+    /// The scale in [0, 1] of the null-space step `goal` that keeps the closing rate within
+    /// `v(e)`, given the joints' other motion `other`.
+    fn scale(&self, other: &SVector<f64, N>, goal: &SVector<f64, N>) -> f64 {
+        let e = self.error;
+        let s_goal = self.gradient.dot(goal);
+        // Only an approach is braked: a step that moves away from the target, or none, is kept.
+        if !(s_goal * e < 0.0) {
+            return 1.0;
+        }
+        // Joint rate per unit of closing rate along the step, and the closing deceleration that
+        // the acceleration limits allow along it.
+        let inv = 1.0 / s_goal.abs();
+        let mut a_e = f64::INFINITY;
+        for i in 0..N {
+            let d = goal[i].abs() * inv;
+            if d > 0.0 {
+                let a = self.accel[i] / d;
+                if a < a_e {
+                    a_e = a;
+                }
+            }
+        }
+        let a = a_e;
+        let lambda = s_goal.abs() / e.abs();
+        let c = a / lambda;
+        let two_a_e = 2.0 * a * e.abs();
+        // sqrt(2 A |e| + c^2) - c without cancellation.
+        let cap = two_a_e / ((two_a_e + c * c).sqrt() + c);
+        let sigma = e.signum();
+        let s_other = self.gradient.dot(other) + self.drift;
+        let alpha = (cap + sigma * s_other) / (-sigma * s_goal);
+        if alpha >= 1.0 {
+            1.0
+        } else if alpha > 0.0 {
+            alpha
+        } else {
+            0.0 // also NaN
+        }
+    }
+}
+
+/// Redundancy resolution, eqs. (8), (9), (16), within the limits: `qd = J# v + (I - J# J) u`,
+/// where the self-motion `u` moves from the previous step's towards the gradient step
+/// `P gamma` (shaped by [`Approach`]) as far as the rate bounds allow.
+///
+/// The rate bounds of the step, `lo <= qd <= hi` per joint, are the intersection of the speed
+/// limit, the acceleration window `|qd - qd_prev| <= qdd_max dt` and the position limits (with
+/// braking in time for them, see `braking_rate`). Then, in order:
+/// 1. task + self-motion: `qd(b) = task + u_prev + b (goal - u_prev)`, the largest `b` in [0, 1]
+///    that fits. `b < 1` means a bound changed the result and is reported (bit 4 for a speed or
+///    acceleration bound, bit 2 for a position bound).
+/// 2. If not even `b = 0` fits, the joint that leaves its bounds most is held at its bound and
+///    the others re-solve the task and the self-motion without it (saturation in the null space,
+///    after Flacco et al.); again while more than `M` joints are free.
+/// 3. If the free joints cannot carry the task, the task is slowed (`TASK_INFEASIBLE`, bit 16,
+///    and the binding bound's bit): steps 1 and 2 are solved again with the speed and position
+///    bounds only (what the joints would do if they could accelerate at will; if even that
+///    fails, that task scaled down along its direction until it fits), and the rates move from
+///    the previous ones towards that solution as far as the acceleration window allows.
+///
+/// `null_term = None` is the pseudo-inverse of eq. (17).
 pub fn resolve<const M: usize, const N: usize>(
     jac: &SMatrix<f64, M, N>,
     v: &SVector<f64, M>,
-    gamma: &SVector<f64, N>,
+    null_term: Option<&NullSpaceTerm<N>>,
     joints: &JointState<N>,
     bounds: &JointBounds<N>,
     damping: &Damping,
 ) -> Resolution<N> {
-    let rb = RateBounds::new(&joints.q, joints.dt, bounds);
-    let slew = Slew {
-        prev: joints.null_prev,
-        step: bounds.qdd_max * joints.dt,
-    };
+    let rb = RateBounds::new(&joints.q, joints.dt, Some(&joints.qd_prev), bounds);
     let gram = jac * jac.transpose();
     let sigma_min = smallest_singular_value_of_gram(&gram);
-    let full = Full { gram, sigma_min };
+    let problem = Problem {
+        jac,
+        v,
+        null_term,
+        null_prev: &joints.null_prev,
+        damping,
+        gram,
+        sigma_min,
+    };
     let mut flags = Flags::default();
     if damping.lambda_squared(sigma_min) > 0.0 {
         flags.set(Flags::DAMPING_ACTIVE);
     }
-
-    // Phase 0: the task and the whole null-space term. A joint driven into a position limit is
-    // held there and the others carry on, with the task and the null-space motion.
-    let mut held = Held::none();
-    let stopped = match saturate_in_null_space(
-        jac,
-        v,
-        Some((gamma, &slew)),
-        &rb,
-        damping,
-        &full,
-        &mut held,
-        true,
-    ) {
-        Outcome::Solved(sol) => {
+    match problem.saturate(&rb) {
+        Ok(sol) => {
             flags.0 |= sol.flags.0;
             return Resolution {
                 qd: sol.qd,
@@ -288,211 +394,327 @@ pub fn resolve<const M: usize, const N: usize>(
                 flags,
             };
         }
-        Outcome::Stopped(last) => last,
-    };
-    // Phase 1: a speed bound stopped phase 0. Keep the task and scale the null-space term as a
-    // whole: qd(a) = task + a null, the largest a in [0, 1] that fits.
-    if let Some((alpha, binding)) = largest_fitting_scale(&stopped.task, &stopped.null, &rb) {
-        flags.0 |= held.flags.0;
-        let null = stopped.null * alpha;
-        let qd = stopped.task + null;
-        if let Some(i) = binding {
-            flags.set(rb.flag(i, qd[i]));
-        }
-        return Resolution {
-            qd,
-            sigma_min,
-            task_scale: 1.0,
-            null,
-            flags,
-        };
-    }
-    // Phase 1b: the task alone, holding joints at any bound it needs, then as much of the
-    // null-space term of the free joints as fits.
-    if let Outcome::Solved(sol) =
-        saturate_in_null_space(jac, v, None, &rb, damping, &full, &mut held, false)
-    {
-        flags.0 |= sol.flags.0;
-        let null = sol.projector * slew.apply(&(sol.projector * gamma));
-        let (alpha, binding) = largest_fitting_scale(&sol.qd, &null, &rb).unwrap_or((0.0, None));
-        let null = null * alpha;
-        let qd = sol.qd + null;
-        if let Some(i) = binding {
-            flags.set(rb.flag(i, qd[i]));
-        }
-        if alpha < 1.0 && null.norm() > 0.0 && binding.is_none() {
-            flags.set(Flags::VELOCITY_SATURATED);
-        }
-        return Resolution {
-            qd,
-            sigma_min,
-            task_scale: 1.0,
-            null,
-            flags,
-        };
+        Err(fail) => flags.0 |= fail.flags.0,
     }
 
-    // Phase 2: scale the task. qd(s) = s J# v; the largest s in [0, 1] that fits keeps the
-    // direction of the task motion. (s = 0 always fits unless a joint is outside its limits and
-    // must return, which the clamp below does.)
+    // The task is slowed. The target: the same problem within the speed and position bounds
+    // only, or, if the task does not fit those either, the last solution scaled down until it
+    // does (from zero, which always fits them).
     flags.set(Flags::TASK_INFEASIBLE);
-    let pinv = damped_pseudo_inverse_with_gram(jac, &full.gram, damping.lambda_squared(sigma_min));
-    let task = pinv * v;
-    let (s, binding) = match FitWindow::new(&SVector::zeros(), &task, &rb) {
-        Some(w) if w.lo <= 1.0 && w.hi >= 0.0 => {
-            if w.hi < 1.0 {
-                (w.hi, w.hi_joint)
-            } else {
-                (1.0, None)
+    let rb_sp = RateBounds::new(&joints.q, joints.dt, None, bounds);
+    let target = match problem.saturate(&rb_sp) {
+        Ok(sol) => sol.qd,
+        Err(fail) => {
+            let (s, _) = largest_fitting_scale(&SVector::zeros(), &fail.start, &rb_sp)
+                .unwrap_or((0.0, None));
+            let mut t = fail.start * s;
+            for i in 0..N {
+                t[i] = clamp_plain(t[i], rb_sp.lo[i], rb_sp.hi[i]);
             }
+            t
         }
-        _ => (0.0, None),
     };
-    let mut qd = task * s;
-    for i in 0..N {
-        qd[i] = qd[i].clamp(rb.lo[i], rb.hi[i]);
-    }
+    // From the previous rates (clamped into the bounds, which they fit by construction) towards
+    // the target, as far as fits.
+    let anchor =
+        SVector::<f64, N>::from_fn(|i, _| clamp_plain(joints.qd_prev[i], rb.lo[i], rb.hi[i]));
+    let dir = target - anchor;
+    let (s, binding) = largest_fitting_scale(&anchor, &dir, &rb).unwrap_or((0.0, None));
     if let Some(i) = binding {
-        flags.set(rb.flag(i, qd[i]));
+        flags.set(rb.flag(i, dir[i] > 0.0));
     }
+    let mut qd = anchor + dir * s;
+    for i in 0..N {
+        qd[i] = clamp_plain(qd[i], rb.lo[i], rb.hi[i]);
+    }
+    let achieved = jac * qd;
+    let task_scale = if v.norm_squared() > 0.0 {
+        (achieved.dot(v) / v.norm_squared()).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    // The self-motion continues from the null-space part of what was commanded.
+    let null = match null_term {
+        Some(_) => {
+            let pinv =
+                damped_pseudo_inverse_with_gram(jac, &gram, damping.lambda_squared(sigma_min));
+            qd - pinv * achieved
+        }
+        None => SVector::zeros(),
+    };
     Resolution {
         qd,
         sigma_min,
-        task_scale: s,
-        null: SVector::zeros(),
+        task_scale,
+        null,
         flags,
     }
 }
 
-/// The rate bound towards a limit `d` away (`d` may be negative: beyond it): the speed limit, or
-/// reaching the limit within the step, `d / dt`, or braking in time for it, `sqrt(2 amax d)`,
-/// whichever is tightest, and whether a position term set it. The square root is only taken
-/// closer to the limit than `vmax^2 / (2 amax)`, where it can bind.
-#[inline]
-fn tighter(speed: f64, d: f64, inv_dt: f64, vmax: f64, amax: f64) -> (f64, bool) {
-    let (mut bound, mut from_position) = (speed, false);
-    let within_step = d * inv_dt;
-    if within_step < bound {
-        bound = within_step;
-        from_position = true;
-    }
-    let two_a_d = 2.0 * amax * d;
-    if two_a_d < vmax * vmax {
-        let braking = if two_a_d > 0.0 { two_a_d.sqrt() } else { 0.0 };
-        if braking < bound {
-            bound = braking;
-            from_position = true;
-        }
-    }
-    (bound, from_position)
+/// One resolution problem: the task, the null-space term, and what is computed once per step.
+struct Problem<'a, const M: usize, const N: usize> {
+    jac: &'a SMatrix<f64, M, N>,
+    v: &'a SVector<f64, M>,
+    null_term: Option<&'a NullSpaceTerm<N>>,
+    null_prev: &'a SVector<f64, N>,
+    damping: &'a Damping,
+    /// `J J^T` of the full Jacobian.
+    gram: SMatrix<f64, M, M>,
+    sigma_min: f64,
 }
 
-/// Rate bounds of one step, and for each side whether it comes from a position limit.
+/// A solution of [`Problem::saturate`].
+struct Solved<const N: usize> {
+    qd: SVector<f64, N>,
+    null: SVector<f64, N>,
+    flags: Flags,
+}
+
+/// Why [`Problem::saturate`] gave up: the task rates of its last pass (`task + u_prev`), which do
+/// not fit, and the bounds it had held joints at.
+struct Failed<const N: usize> {
+    start: SVector<f64, N>,
+    flags: Flags,
+}
+
+impl<const M: usize, const N: usize> Problem<'_, M, N> {
+    /// Steps 1 and 2 of [`resolve`] within the bounds `rb`.
+    fn saturate(&self, rb: &RateBounds<N>) -> Result<Solved<N>, Failed<N>> {
+        let jac = self.jac;
+        let mut held = Held::none();
+        let mut flags = Flags::default();
+        // Each pass returns or holds one more joint, and the loop ends once M joints are free:
+        // at most N - M + 1 passes.
+        loop {
+            let all_free = held.free.iter().all(|f| *f);
+            // The free joints' Jacobian J W and mask W (only built once a joint is held).
+            let mut jw = *jac;
+            let mut w = SVector::<f64, N>::repeat(1.0);
+            let mut n_free = N;
+            if !all_free {
+                for i in 0..N {
+                    if !held.free[i] {
+                        w[i] = 0.0;
+                        n_free -= 1;
+                        jw.column_mut(i).fill(0.0);
+                    }
+                }
+            }
+            let (gram, sigma_w) = if all_free {
+                (self.gram, self.sigma_min)
+            } else {
+                let gram = jw * jw.transpose();
+                (gram, smallest_singular_value_of_gram(&gram))
+            };
+            let pinv =
+                damped_pseudo_inverse_with_gram(&jw, &gram, self.damping.lambda_squared(sigma_w));
+            let task = if all_free {
+                pinv * self.v
+            } else {
+                held.qd + pinv * (self.v - jac * held.qd)
+            };
+            // The null-space projector of the free joints, P = W - (J W)# (J W), applied to a
+            // vector without forming it.
+            let project = |x: &SVector<f64, N>| {
+                if all_free {
+                    x - pinv * (jac * x)
+                } else {
+                    let xw = x.component_mul(&w);
+                    xw - pinv * (jw * xw)
+                }
+            };
+            let (base, goal) = match self.null_term {
+                Some(term) => {
+                    let base = project(self.null_prev);
+                    let mut goal = project(&term.gamma);
+                    if let Some(approach) = &term.approach {
+                        goal *= approach.scale(&task, &goal);
+                    }
+                    (base, goal)
+                }
+                None => (SVector::zeros(), SVector::zeros()),
+            };
+            let start = task + base;
+            let dir = goal - base;
+            if let Some((b, binding)) = largest_fitting_scale(&start, &dir, rb) {
+                if let Some(i) = binding {
+                    flags.set(rb.flag(i, dir[i] > 0.0));
+                }
+                return Ok(Solved {
+                    qd: start + dir * b,
+                    null: base + dir * b,
+                    flags,
+                });
+            }
+            // Not even b = 0 fits: hold the free joint that leaves its bounds most (relative
+            // to its window), if enough joints stay free for the task.
+            let mut worst = None;
+            let mut worst_excess = 0.0;
+            for i in 0..N {
+                if !held.free[i] {
+                    continue;
+                }
+                let (over, under) = (start[i] - rb.hi[i], rb.lo[i] - start[i]);
+                let outside = if over > under { over } else { under };
+                let excess = outside / (rb.hi[i] - rb.lo[i]).abs().max(1e-12);
+                if excess > worst_excess {
+                    worst_excess = excess;
+                    worst = Some(i);
+                }
+            }
+            match worst {
+                Some(i) if n_free > M => {
+                    held.free[i] = false;
+                    held.qd[i] = clamp_plain(start[i], rb.lo[i], rb.hi[i]);
+                    flags.set(rb.flag(i, start[i] > rb.hi[i]));
+                }
+                _ => return Err(Failed { start, flags }),
+            }
+        }
+    }
+}
+
+/// `x` clamped into `[lo, hi]` with plain comparisons (`f64::clamp` asserts `lo <= hi`).
+#[inline]
+fn clamp_plain(x: f64, lo: f64, hi: f64) -> f64 {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
+/// The largest rate towards a limit `d` away from which the joint can still stop at it with
+/// steps of `dt` decelerating at `a`: the exact discrete braking curve, so that following it never
+/// needs more than `a` (a continuous `sqrt(2 a d)` would, by up to `a dt` per step, near the
+/// limit). With `k` full braking steps before the last, partial one, the distance covered from
+/// `v` is `dt (k + 1) (v - a dt k / 2)`; inverted for `v`. Infinite where it cannot bind (above
+/// `bound`, the tightest of the other bounds on that side).
+#[inline]
+fn braking_rate(d: f64, dt: f64, a: f64, bound: f64) -> f64 {
+    let d = if d > 0.0 { d } else { 0.0 };
+    // The curve lies above sqrt(2 a d) - a dt: no need to evaluate it where that is above the
+    // bound it would tighten.
+    let v_lim = bound + a * dt;
+    if 2.0 * a * d >= v_lim * v_lim {
+        return f64::INFINITY;
+    }
+    let u = a * dt * dt;
+    let k = ((1.0 + 8.0 * d / u).sqrt() - 1.0) * 0.5;
+    // floor() of a non-negative number by truncation (libm's floor is a call here).
+    let k = if k > 0.0 { (k as u64) as f64 } else { 0.0 };
+    d / ((k + 1.0) * dt) + 0.5 * a * dt * k
+}
+
+/// Which limit sets a rate bound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Bound {
+    Speed,
+    Acceleration,
+    Position,
+}
+
+/// Rate bounds of one step, and which limit sets each side.
 struct RateBounds<const N: usize> {
     lo: SVector<f64, N>,
     hi: SVector<f64, N>,
-    lo_from_position: [bool; N],
-    hi_from_position: [bool; N],
+    lo_kind: [Bound; N],
+    hi_kind: [Bound; N],
 }
 
 impl<const N: usize> RateBounds<N> {
-    /// The rate window of each joint for a step of `dt` from `q`: the speed limit, the position
-    /// limits `q_min <= q + qd dt <= q_max`, and braking in time for them,
-    /// `|qd| <= sqrt(2 qdd_max d)` at a distance `d` from the limit.
-    fn new(q: &SVector<f64, N>, dt: f64, b: &JointBounds<N>) -> Self {
+    /// The rate window of each joint for a step of `dt` from `q` after rates `qd_prev`: the speed
+    /// limit, the acceleration window around `qd_prev`, and the position limits with braking.
+    /// Without `qd_prev`, no acceleration window (the speed and position bounds only).
+    fn new(
+        q: &SVector<f64, N>,
+        dt: f64,
+        qd_prev: Option<&SVector<f64, N>>,
+        b: &JointBounds<N>,
+    ) -> Self {
         let mut r = RateBounds {
             lo: SVector::zeros(),
             hi: SVector::zeros(),
-            lo_from_position: [false; N],
-            hi_from_position: [false; N],
+            lo_kind: [Bound::Speed; N],
+            hi_kind: [Bound::Speed; N],
         };
-        let inv_dt = 1.0 / dt;
         for i in 0..N {
-            let vmax = b.qd_max[i];
-            let amax = b.qdd_max[i];
-            // Plain comparisons rather than f64::min/max: the values are finite, and this runs
-            // every step.
-            let (hi, hi_pos) = tighter(vmax, b.q_max[i] - q[i], inv_dt, vmax, amax);
-            let (neg_lo, lo_pos) = tighter(vmax, q[i] - b.q_min[i], inv_dt, vmax, amax);
-            let (mut lo, mut hi) = (-neg_lo, hi);
+            let (vmax, amax) = (b.qd_max[i], b.qdd_max[i]);
+            let step = amax * dt;
+            let (mut hi, mut hi_kind) = (vmax, Bound::Speed);
+            let (mut lo, mut lo_kind) = (-vmax, Bound::Speed);
+            let prev = match qd_prev {
+                Some(p) => p[i],
+                None => 0.0,
+            };
+            if qd_prev.is_some() {
+                if prev + step < hi {
+                    hi = prev + step;
+                    hi_kind = Bound::Acceleration;
+                }
+                if prev - step > lo {
+                    lo = prev - step;
+                    lo_kind = Bound::Acceleration;
+                }
+            }
+            // The braking curves, evaluated only where they can tighten the bound (a joint
+            // moving away from a limit, or far from it, skips them).
+            let brake_hi = braking_rate(b.q_max[i] - q[i], dt, amax, hi.max(0.0));
+            if brake_hi < hi {
+                hi = brake_hi;
+                hi_kind = Bound::Position;
+            }
+            let brake_lo = -braking_rate(q[i] - b.q_min[i], dt, amax, (-lo).max(0.0));
+            if brake_lo > lo {
+                lo = brake_lo;
+                lo_kind = Bound::Position;
+            }
             if lo > hi {
-                // Outside a limit by more than one step at full speed: return at full speed.
-                let back = if q[i] < b.q_min[i] { vmax } else { -vmax };
-                lo = back;
-                hi = back;
+                // Only where the previous rates were not commanded by these bounds (a restored
+                // state, a start in motion, a lowered limit) or by rounding: keep the position
+                // and speed limits, give up the acceleration window (reported as its bound).
+                let brake_hi = braking_rate(b.q_max[i] - q[i], dt, amax, vmax);
+                let brake_lo = -braking_rate(q[i] - b.q_min[i], dt, amax, vmax);
+                let plo = if brake_lo > -vmax { brake_lo } else { -vmax };
+                let phi = if brake_hi < vmax { brake_hi } else { vmax };
+                let x = if plo <= phi {
+                    clamp_plain(prev, plo, phi)
+                } else {
+                    0.0
+                };
+                lo = x;
+                hi = x;
+                lo_kind = Bound::Acceleration;
+                hi_kind = Bound::Acceleration;
             }
             r.lo[i] = lo;
             r.hi[i] = hi;
-            r.lo_from_position[i] = lo_pos;
-            r.hi_from_position[i] = hi_pos;
+            r.lo_kind[i] = lo_kind;
+            r.hi_kind[i] = hi_kind;
         }
         r
     }
 
-    /// Whether the bound of joint `i` on the side of `qd` comes from a position limit.
-    fn bound_is_position(&self, i: usize, qd: f64) -> bool {
-        if qd >= 0.5 * (self.lo[i] + self.hi[i]) {
-            self.hi_from_position[i]
+    /// The status flag for joint `i` bound on its upper (`upper`) or lower side.
+    fn flag(&self, i: usize, upper: bool) -> u32 {
+        let kind = if upper {
+            self.hi_kind[i]
         } else {
-            self.lo_from_position[i]
+            self.lo_kind[i]
+        };
+        match kind {
+            Bound::Position => Flags::JOINT_LIMIT_ACTIVE,
+            Bound::Speed | Bound::Acceleration => Flags::VELOCITY_SATURATED,
         }
     }
-
-    /// The flag for holding joint `i` at the bound on the side of `qd`.
-    fn flag(&self, i: usize, qd: f64) -> u32 {
-        if self.bound_is_position(i, qd) {
-            Flags::JOINT_LIMIT_ACTIVE
-        } else {
-            Flags::VELOCITY_SATURATED
-        }
-    }
-}
-
-/// The rate limit of the null-space term: it may differ from the previous step's by at most
-/// `step` per joint.
-struct Slew<const N: usize> {
-    prev: SVector<f64, N>,
-    step: SVector<f64, N>,
-}
-
-impl<const N: usize> Slew<N> {
-    fn apply(&self, null: &SVector<f64, N>) -> SVector<f64, N> {
-        SVector::from_fn(|i, _| {
-            let (lo, hi) = (self.prev[i] - self.step[i], self.prev[i] + self.step[i]);
-            // Plain comparisons: f64::clamp asserts lo <= hi on every call.
-            let x = null[i];
-            if x < lo {
-                lo
-            } else if x > hi {
-                hi
-            } else {
-                x
-            }
-        })
-    }
-}
-
-/// A solution of the saturation loop.
-struct Saturated<const N: usize> {
-    qd: SVector<f64, N>,
-    /// Its null-space part.
-    null: SVector<f64, N>,
-    /// The null-space projector of the free joints, `W - (J W)# (J W)`.
-    projector: SMatrix<f64, N, N>,
-    flags: Flags,
-}
-
-/// The full Jacobian's Gram matrix `J J^T` and smallest singular value, computed once per step.
-struct Full<const M: usize> {
-    gram: SMatrix<f64, M, M>,
-    sigma_min: f64,
 }
 
 /// The joints held at a bound, and at which rate.
 struct Held<const N: usize> {
     free: [bool; N],
     qd: SVector<f64, N>,
-    flags: Flags,
 }
 
 impl<const N: usize> Held<N> {
@@ -500,24 +722,8 @@ impl<const N: usize> Held<N> {
         Held {
             free: [true; N],
             qd: SVector::zeros(),
-            flags: Flags::default(),
         }
     }
-}
-
-/// How a saturation loop ended.
-enum Outcome<const N: usize> {
-    /// Every free joint is inside its bounds.
-    Solved(Saturated<N>),
-    /// A joint left a bound this loop may not hold it at (or too few joints would stay free):
-    /// the last solution, split into its task part and its null-space part.
-    Stopped(Split<N>),
-}
-
-/// `qd = task + null`.
-struct Split<const N: usize> {
-    task: SVector<f64, N>,
-    null: SVector<f64, N>,
 }
 
 /// The interval of scales `a` with `lo <= base + a dir <= hi` for every joint, and the joints
@@ -525,7 +731,6 @@ struct Split<const N: usize> {
 struct FitWindow {
     lo: f64,
     hi: f64,
-    lo_joint: Option<usize>,
     hi_joint: Option<usize>,
 }
 
@@ -540,7 +745,6 @@ impl FitWindow {
         let mut w = FitWindow {
             lo: f64::NEG_INFINITY,
             hi: f64::INFINITY,
-            lo_joint: None,
             hi_joint: None,
         };
         for i in 0..N {
@@ -550,24 +754,24 @@ impl FitWindow {
                 }
                 continue;
             }
-            let t1 = (rb.lo[i] - base[i]) / dir[i];
-            let t2 = (rb.hi[i] - base[i]) / dir[i];
+            let inv = 1.0 / dir[i];
+            let t1 = (rb.lo[i] - base[i]) * inv;
+            let t2 = (rb.hi[i] - base[i]) * inv;
             let (l, h) = if dir[i] > 0.0 { (t1, t2) } else { (t2, t1) };
             if l > w.lo {
                 w.lo = l;
-                w.lo_joint = Some(i);
             }
             if h < w.hi {
                 w.hi = h;
                 w.hi_joint = Some(i);
             }
         }
-        (w.lo <= w.hi + EPS).then_some(w)
+        (w.lo <= w.hi).then_some(w)
     }
 }
 
-/// The largest scale `a` in [0, 1] of the null-space part that fits, and the joint whose bound
-/// sets it (if it is below 1); `None` if no `a` in [0, 1] fits.
+/// The largest scale `a` in [0, 1] with `base + a dir` inside the bounds, and the joint whose
+/// bound sets it (if it is below 1); `None` if no `a` in [0, 1] fits.
 fn largest_fitting_scale<const N: usize>(
     base: &SVector<f64, N>,
     dir: &SVector<f64, N>,
@@ -582,95 +786,6 @@ fn largest_fitting_scale<const N: usize>(
     } else {
         (1.0, None)
     })
-}
-
-/// The saturation loop: solve `qd = qd_held + (J W)# (v - J qd_held) + P_W slew(P_W gamma)`,
-/// `P_W = W - (J W)# J W`,
-/// over the free joints (mask W); while a free joint leaves its bounds, hold the worst one
-/// (largest excess relative to its window) at its bound and solve again. With
-/// `position_only`, only position bounds may be held; any other violation stops the loop.
-#[allow(clippy::too_many_arguments)]
-fn saturate_in_null_space<const M: usize, const N: usize>(
-    jac: &SMatrix<f64, M, N>,
-    v: &SVector<f64, M>,
-    null_term: Option<(&SVector<f64, N>, &Slew<N>)>,
-    rb: &RateBounds<N>,
-    damping: &Damping,
-    full: &Full<M>,
-    held: &mut Held<N>,
-    position_only: bool,
-) -> Outcome<N> {
-    // Each pass either returns or holds one more joint, and it returns once no more than M
-    // joints are free: the loop ends within N + 1 passes.
-    loop {
-        let mut jw = *jac;
-        let mut w = SMatrix::<f64, N, N>::zeros();
-        let mut n_free = 0;
-        for i in 0..N {
-            if held.free[i] {
-                w[(i, i)] = 1.0;
-                n_free += 1;
-            } else {
-                jw.column_mut(i).fill(0.0);
-            }
-        }
-        let (gram, sigma_w) = if n_free == N {
-            (full.gram, full.sigma_min)
-        } else {
-            let gram = jw * jw.transpose();
-            (gram, smallest_singular_value_of_gram(&gram))
-        };
-        let pinv = damped_pseudo_inverse_with_gram(&jw, &gram, damping.lambda_squared(sigma_w));
-        let residual = v - jac * held.qd;
-        let projector = w - pinv * jw;
-        let task = held.qd + pinv * residual;
-        // The slewed term is projected again so that it stays in the null space of the task.
-        let null = match null_term {
-            Some((gamma, slew)) => {
-                let raw = projector * gamma;
-                let slewed = slew.apply(&raw);
-                if slewed == raw {
-                    raw
-                } else {
-                    projector * slewed
-                }
-            }
-            None => SVector::zeros(),
-        };
-        let qd = task + null;
-
-        let mut worst = None;
-        let mut worst_excess = 0.0;
-        for i in 0..N {
-            if !held.free[i] {
-                continue;
-            }
-            let (over, under) = (qd[i] - rb.hi[i], rb.lo[i] - qd[i]);
-            if over <= 0.0 && under <= 0.0 {
-                continue;
-            }
-            let outside = if over > under { over } else { under };
-            let excess = outside / (rb.hi[i] - rb.lo[i]).abs().max(1e-12);
-            if excess > 1e-12 && excess > worst_excess {
-                worst_excess = excess;
-                worst = Some(i);
-            }
-        }
-        let Some(i) = worst else {
-            return Outcome::Solved(Saturated {
-                qd,
-                null,
-                projector,
-                flags: held.flags,
-            });
-        };
-        if (position_only && !rb.bound_is_position(i, qd[i])) || n_free <= M {
-            return Outcome::Stopped(Split { task, null });
-        }
-        held.free[i] = false;
-        held.qd[i] = qd[i].clamp(rb.lo[i], rb.hi[i]);
-        held.flags.set(rb.flag(i, qd[i]));
-    }
 }
 
 #[cfg(test)]
@@ -694,17 +809,20 @@ mod tests {
     }
 
     fn at(q: SVector<f64, 3>, dt: f64) -> JointState<3> {
-        JointState {
-            q,
-            dt,
-            null_prev: SVector::zeros(),
-        }
+        JointState::at_rest(q, dt)
     }
 
     fn damping() -> Damping {
         Damping {
             sigma_threshold: 0.04,
             lambda_max: 0.04,
+        }
+    }
+
+    fn gpm(gamma: SVector<f64, 3>) -> NullSpaceTerm<3> {
+        NullSpaceTerm {
+            gamma,
+            approach: None,
         }
     }
 
@@ -741,17 +859,18 @@ mod tests {
         let c = chain();
         let q = SVector::from([-0.6, 1.2, 0.3]);
         let jac = c.ee_jacobian(&c.forward(&q));
-        let gamma = SVector::from([0.3, -0.5, 0.2]);
+        let term = gpm(SVector::from([0.3, -0.5, 0.2]));
         let r = resolve(
             &jac,
             &SVector::zeros(),
-            &gamma,
+            Some(&term),
             &at(q, 1e-3),
             &bounds(),
             &damping(),
         );
         assert!((jac * r.qd).norm() < 1e-12);
         assert!(r.qd.norm() > 0.01, "the null-space motion must not vanish");
+        assert_eq!(r.flags.0, 0);
     }
 
     #[test]
@@ -762,19 +881,12 @@ mod tests {
         let mut b = bounds();
         b.qd_max = SVector::from([0.05, 5.0, 5.0]);
         let v = SVector::from([0.3, 0.0]);
-        let unconstrained = resolve(
-            &jac,
-            &v,
-            &SVector::zeros(),
-            &at(q, 1e-3),
-            &bounds(),
-            &damping(),
-        );
+        let unconstrained = pseudo_inverse(&jac, &v, &at(q, 1e-3), &bounds(), &damping());
         assert!(
             unconstrained.qd[0].abs() > 0.05,
             "premise: joint 1 wants more than 0.05 rad/s"
         );
-        let r = resolve(&jac, &v, &SVector::zeros(), &at(q, 1e-3), &b, &damping());
+        let r = pseudo_inverse(&jac, &v, &at(q, 1e-3), &b, &damping());
         assert!(r.qd[0].abs() <= 0.05 + 1e-12);
         assert!((jac * r.qd - v).norm() < 1e-9);
         assert!(r.flags.has(Flags::VELOCITY_SATURATED));
@@ -782,15 +894,16 @@ mod tests {
     }
 
     #[test]
-    fn infeasible_task_is_scaled_and_reported() {
+    fn infeasible_task_is_slowed_and_reported() {
         let c = chain();
         let q = SVector::from([-0.6, 1.2, 0.3]);
         let jac = c.ee_jacobian(&c.forward(&q));
         let mut b = bounds();
         b.qd_max = SVector::from([0.01, 0.01, 0.01]);
         let v = SVector::from([1.0, 1.0]);
-        let r = resolve(&jac, &v, &SVector::zeros(), &at(q, 1e-3), &b, &damping());
+        let r = pseudo_inverse(&jac, &v, &at(q, 1e-3), &b, &damping());
         assert!(r.flags.has(Flags::TASK_INFEASIBLE));
+        assert!(r.flags.has(Flags::VELOCITY_SATURATED));
         assert!(r.task_scale < 1.0);
         for i in 0..3 {
             assert!(r.qd[i].abs() <= 0.01 + 1e-12);
@@ -798,15 +911,35 @@ mod tests {
     }
 
     #[test]
+    fn a_task_that_needs_more_acceleration_is_slowed_not_the_limit_broken() {
+        let c = chain();
+        let q = SVector::from([-0.6, 1.2, 0.3]);
+        let jac = c.ee_jacobian(&c.forward(&q));
+        let mut b = bounds();
+        b.qdd_max = SVector::from([2.0, 2.0, 2.0]);
+        // From rest, 0.1 m/s in one millisecond needs far more than 2 rad/s^2.
+        let v = SVector::from([0.1, 0.0]);
+        let r = pseudo_inverse(&jac, &v, &at(q, 1e-3), &b, &damping());
+        assert!(r.flags.has(Flags::TASK_INFEASIBLE));
+        assert!(r.flags.has(Flags::VELOCITY_SATURATED));
+        for i in 0..3 {
+            assert!(r.qd[i].abs() <= 2.0 * 1e-3 + 1e-15);
+        }
+        // Slowed along the task direction: the EE moves towards +x, not z.
+        let ee_rate = jac * r.qd;
+        assert!(ee_rate.x > 0.0 && ee_rate.y.abs() < 1e-9 + 1e-3 * ee_rate.x.abs());
+    }
+
+    #[test]
     fn position_limit_is_never_crossed() {
         let c = chain();
         let mut q = SVector::from([1.4999, 0.5, 0.3]);
         let jac = c.ee_jacobian(&c.forward(&q));
-        let gamma = SVector::from([50.0, 0.0, 0.0]);
+        let term = gpm(SVector::from([50.0, 0.0, 0.0]));
         let r = resolve(
             &jac,
             &SVector::zeros(),
-            &gamma,
+            Some(&term),
             &at(q, 1e-3),
             &bounds(),
             &damping(),
@@ -822,16 +955,43 @@ mod tests {
         let q = SVector::zeros(); // arm straight down: J loses rank in z
         let jac = c.ee_jacobian(&c.forward(&q));
         assert!(smallest_singular_value(&jac) < 1e-9);
-        let r = resolve(
+        let r = pseudo_inverse(
             &jac,
             &SVector::from([0.0, -0.5]),
-            &SVector::zeros(),
             &at(q, 1e-3),
             &bounds(),
             &damping(),
         );
         assert!(r.qd.iter().all(|x| x.is_finite()));
         assert!(r.flags.has(Flags::DAMPING_ACTIVE));
+    }
+
+    /// Brakes from `v` with steps of `dt` at `a` and returns the distance covered.
+    fn braking_distance(mut v: f64, dt: f64, a: f64) -> f64 {
+        let mut d = 0.0;
+        while v > 0.0 {
+            d += v * dt;
+            v -= a * dt;
+        }
+        d
+    }
+
+    #[test]
+    fn braking_rate_is_the_exact_discrete_curve() {
+        let (dt, a, vmax) = (1e-3, 2.0, 1.5);
+        for d in [0.0, 1e-7, 2e-6, 3e-6, 1e-4, 0.01, 0.1, 0.5] {
+            let v = braking_rate(d, dt, a, vmax);
+            if v.is_infinite() {
+                assert!(braking_distance(vmax, dt, a) <= d, "d = {d}");
+                continue;
+            }
+            // It can stop in time, and 0.1 % faster could not.
+            assert!(
+                braking_distance(v, dt, a) <= d * (1.0 + 1e-9) + 1e-15,
+                "d = {d}"
+            );
+            assert!(braking_distance(v * 1.001 + 1e-12, dt, a) > d, "d = {d}");
+        }
     }
 
     fn angle() -> impl Strategy<Value = f64> {
@@ -844,14 +1004,33 @@ mod tests {
     }
 
     proptest! {
+        /// The braking curve needs no more than `a` from one step to the next: from any rate on
+        /// or below it, after a step, the rate lower by `a dt` is still on or below it.
+        #[test]
+        fn braking_rate_is_consistent_with_the_acceleration_limit(
+            d in 0.0f64..0.5,
+            frac in 0.0f64..=1.0,
+            dt in 1e-4f64..0.02,
+            a in 0.1f64..20.0,
+        ) {
+            let vmax = 1.5;
+            let v = braking_rate(d, dt, a, vmax).min(vmax) * frac;
+            let next = braking_rate(d - v * dt, dt, a, vmax);
+            prop_assert!(v - a * dt <= next * (1.0 + 1e-9) + 1e-12, "v {v} next {next}");
+            prop_assert!(d - v * dt >= -1e-15);
+        }
+
         /// Never a NaN, never a panic, always inside the bounds: random configurations including
         /// exact singularities (straight and folded arms), random task and null-space demands,
-        /// undamped and damped settings.
+        /// previous rates and limits, undamped and damped settings.
         #[test]
         fn resolution_is_always_finite_and_bounded(
             q in prop::array::uniform3(angle()),
             v in prop::array::uniform2(-5.0f64..5.0),
             gamma in prop::array::uniform3(-50.0f64..50.0),
+            qd_prev in prop::array::uniform3(-1.5f64..1.5),
+            null_prev in prop::array::uniform3(-1.5f64..1.5),
+            qdd_max in 0.5f64..100.0,
             lambda_max in prop_oneof![Just(0.0), 0.0f64..0.1],
             dt in 1e-4f64..0.05,
         ) {
@@ -862,28 +1041,77 @@ mod tests {
             let mut b = bounds();
             b.q_min = SVector::from([-3.3, -3.3, -3.3]);
             b.q_max = SVector::from([3.3, 3.3, 3.3]);
-            let r = resolve(&jac, &SVector::from(v), &SVector::from(gamma), &at(q, dt), &b, &d);
+            b.qdd_max = SVector::from([qdd_max; 3]);
+            let joints = JointState { q, dt, qd_prev: SVector::from(qd_prev), null_prev: SVector::from(null_prev) };
+            let rb = RateBounds::new(&q, dt, Some(&joints.qd_prev), &b);
+            let term = gpm(SVector::from(gamma));
+            let r = resolve(&jac, &SVector::from(v), Some(&term), &joints, &b, &d);
             prop_assert!(r.sigma_min.is_finite());
             for i in 0..3 {
-                prop_assert!(r.qd[i].is_finite());
-                prop_assert!(r.qd[i].abs() <= b.qd_max[i] + 1e-9);
+                prop_assert!(r.qd[i].is_finite() && r.null[i].is_finite());
+                prop_assert!(r.qd[i] >= rb.lo[i] - 1e-12 && r.qd[i] <= rb.hi[i] + 1e-12);
+                prop_assert!(r.qd[i].abs() <= b.qd_max[i] + 1e-12);
                 let next = q[i] + r.qd[i] * dt;
                 prop_assert!(next <= b.q_max[i] + 1e-9 && next >= b.q_min[i] - 1e-9);
             }
             // 1-D and 3-D tasks too.
             let j1 = jac.fixed_rows::<1>(1).into_owned();
-            let r1 = resolve(&j1, &SVector::from([v[1]]), &SVector::from(gamma), &at(q, dt), &b, &d);
+            let r1 = resolve(&j1, &SVector::from([v[1]]), Some(&term), &joints, &b, &d);
             prop_assert!(r1.qd.iter().all(|x| x.is_finite()));
             let j3 = c.ee_pose_jacobian(&c.forward(&q));
-            let r3 = resolve(&j3, &SVector::from([v[0], v[1], 0.1]), &SVector::from(gamma), &at(q, dt), &b, &d);
+            let r3 = resolve(&j3, &SVector::from([v[0], v[1], 0.1]), Some(&term), &joints, &b, &d);
             prop_assert!(r3.qd.iter().all(|x| x.is_finite()));
         }
 
-        /// The null-space part changes by at most qdd_max dt per joint and step (up to the
-        /// re-projection, which can spread a change over the joints: at most sqrt(N) of it), it
-        /// stays in the null space, and the task is kept.
+        /// Status bit 4 is true in both directions: set exactly when a speed or acceleration
+        /// bound changed the result, against the same resolution with those bounds lifted.
         #[test]
-        fn null_space_motion_is_rate_limited(
+        fn velocity_bit_is_set_exactly_when_a_bound_changed_the_result(
+            q in prop::array::uniform3(-1.2f64..1.2),
+            v in prop::array::uniform2(-0.3f64..0.3),
+            gamma in prop::array::uniform3(-3.0f64..3.0),
+            qd_prev in prop::array::uniform3(-1.0f64..1.0),
+            null_prev in prop::array::uniform3(-1.0f64..1.0),
+            qd_max in 0.2f64..3.0,
+            qdd_max in 0.5f64..50.0,
+            error in -0.05f64..0.05,
+            shaped in any::<bool>(),
+        ) {
+            let c = chain();
+            let q = SVector::from(q);
+            let jac = c.ee_jacobian(&c.forward(&q));
+            prop_assume!(smallest_singular_value(&jac) > 0.05);
+            let (_, dx, _) = c.mass_moment(&c.forward(&q));
+            let term = NullSpaceTerm {
+                gamma: SVector::from(gamma),
+                approach: shaped.then_some(Approach {
+                    gradient: dx / 12.0,
+                    error,
+                    drift: 0.0,
+                    accel: SVector::from([1.0; 3]),
+                }),
+            };
+            // Far position limits: only speed and acceleration can bind.
+            let far = |qd_max: f64, qdd_max: f64| JointBounds {
+                q_min: SVector::from([-100.0; 3]),
+                q_max: SVector::from([100.0; 3]),
+                qd_max: SVector::from([qd_max; 3]),
+                qdd_max: SVector::from([qdd_max; 3]),
+            };
+            let joints = JointState { q, dt: 1e-3, qd_prev: SVector::from(qd_prev), null_prev: SVector::from(null_prev) };
+            let limited = resolve(&jac, &SVector::from(v), Some(&term), &joints, &far(qd_max, qdd_max), &damping());
+            let free = resolve(&jac, &SVector::from(v), Some(&term), &joints, &far(1e9, 1e12), &damping());
+            prop_assert!(!free.flags.has(Flags::VELOCITY_SATURATED));
+            let changed = (limited.qd - free.qd).amax() > 1e-12;
+            prop_assert_eq!(limited.flags.has(Flags::VELOCITY_SATURATED), changed,
+                "limited {:?} free {:?} flags {}", limited.qd, free.qd, limited.flags.0);
+            prop_assert!(!limited.flags.has(Flags::JOINT_LIMIT_ACTIVE));
+        }
+
+        /// Without a task, the self-motion stays in the null space and its rates change by at
+        /// most `qdd_max dt` per step, from any start.
+        #[test]
+        fn self_motion_is_acceleration_limited_and_in_the_null_space(
             q in prop::array::uniform3(-1.2f64..1.2),
             gamma in prop::array::uniform3(-50.0f64..50.0),
             steps in 1usize..200,
@@ -895,16 +1123,17 @@ mod tests {
             let q = SVector::from(q);
             let jac = c.ee_jacobian(&c.forward(&q));
             prop_assume!(smallest_singular_value(&jac) > 0.05);
-            let mut null_prev = SVector::zeros();
+            let term = gpm(SVector::from(gamma));
+            let mut joints = at(q, dt);
             for _ in 0..steps {
-                let joints = JointState { q, dt, null_prev };
-                let r = resolve(&jac, &SVector::zeros(), &SVector::from(gamma), &joints, &b, &damping());
+                let r = resolve(&jac, &SVector::zeros(), Some(&term), &joints, &b, &damping());
                 for i in 0..3 {
-                    prop_assert!((r.null[i] - null_prev[i]).abs() <= 3f64.sqrt() * 2.0 * dt + 1e-12);
+                    prop_assert!((r.qd[i] - joints.qd_prev[i]).abs() <= 2.0 * dt + 1e-12);
                 }
                 prop_assert!((jac * r.qd).norm() < 1e-9);
                 prop_assert!((jac * r.null).norm() < 1e-9);
-                null_prev = r.null;
+                joints.qd_prev = r.qd;
+                joints.null_prev = r.null;
             }
         }
 
@@ -919,7 +1148,7 @@ mod tests {
             let q = SVector::from(q);
             let jac = c.ee_jacobian(&c.forward(&q));
             prop_assume!(smallest_singular_value(&jac) > 0.05);
-            let r = resolve(&jac, &SVector::from(v), &SVector::from(gamma), &at(q, 1e-3), &bounds(), &damping());
+            let r = resolve(&jac, &SVector::from(v), Some(&gpm(SVector::from(gamma))), &at(q, 1e-3), &bounds(), &damping());
             prop_assume!(r.flags.0 == 0);
             prop_assert!((jac * r.qd - SVector::from(v)).norm() < 1e-10);
         }

@@ -101,6 +101,39 @@ impl<const D: usize> Cubic<D> {
     }
 }
 
+/// A rest-to-rest cubic out, and optionally the same cubic back from a later time: the shape of
+/// the paper's Section V.2 commands (out at the start, back at 48 s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OutAndBack<const D: usize> {
+    out: Cubic<D>,
+    back: Option<Cubic<D>>,
+}
+
+impl<const D: usize> OutAndBack<D> {
+    /// From `from` to `to` over `[t0, t0 + duration]`, and back over
+    /// `[t_return, t_return + duration]` if `t_return` is given (not before `t0 + duration`).
+    pub fn new(
+        t0: f64,
+        duration: f64,
+        from: SVector<f64, D>,
+        to: SVector<f64, D>,
+        t_return: Option<f64>,
+    ) -> Self {
+        OutAndBack {
+            out: Cubic::rest_to_rest(t0, t0 + duration, from, to),
+            back: t_return.map(|tr| Cubic::rest_to_rest(tr, tr + duration, to, from)),
+        }
+    }
+
+    /// Position and velocity at `t`.
+    pub fn sample(&self, t: f64) -> Sample<D> {
+        match &self.back {
+            Some(back) if t > back.t0() => back.sample(t),
+            _ => self.out.sample(t),
+        }
+    }
+}
+
 /// Why a waypoint list is refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WaypointError {
@@ -284,5 +317,24 @@ mod tests {
             Waypoints::<2, 4>::new(&[(0.0, p), (1.0, Vector2::new(f64::NAN, 0.0))]),
             Err(WaypointError::NotFinite { index: 1 })
         ));
+    }
+
+    #[test]
+    fn out_and_back_returns_on_the_same_cubic() {
+        let go = OutAndBack::new(
+            2.0,
+            4.0,
+            SVector::from([1.0]),
+            SVector::from([3.0]),
+            Some(10.0),
+        );
+        assert_eq!(go.sample(0.0).pos[0], 1.0);
+        assert_eq!(go.sample(6.0).pos[0], 3.0);
+        assert_eq!(go.sample(9.0).pos[0], 3.0);
+        assert!((go.sample(12.0).pos[0] - 2.0).abs() < 1e-12);
+        assert!((go.sample(4.0).vel[0] + go.sample(12.0).vel[0]).abs() < 1e-12);
+        assert_eq!(go.sample(20.0).pos[0], 1.0);
+        let once = OutAndBack::new(0.0, 1.0, SVector::from([0.0]), SVector::from([1.0]), None);
+        assert_eq!(once.sample(100.0).pos[0], 1.0);
     }
 }

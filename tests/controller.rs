@@ -1,8 +1,9 @@
 //! The controller as the FMU and the HIL runner use it: refusal of bad inputs, state save and
-//! restore, sub-stepping, external references, and the pitch-control mode on a pitch plant.
+//! restore, sub-stepping, external references, refusals of bad steps, reach. The Section V.2
+//! experiment and the pitch-feedback mode on a pitch model: tests/pitch_experiment.rs.
 
 use uvms_zmp::config::TrajectorySource;
-use uvms_zmp::controller::{InputName, Inputs};
+use uvms_zmp::controller::{InputName, Inputs, StepError, MAX_SUBSTEPS};
 use uvms_zmp::redundancy::Flags;
 use uvms_zmp::{Config, Mode, TestbedController};
 
@@ -40,7 +41,10 @@ fn non_finite_input_is_refused_by_name_and_changes_nothing_but_the_flag() {
     for (spoil, name) in cases {
         let mut bad = inputs;
         spoil(&mut bad);
-        let err = c.advance(0.1, 1e-3, &bad).unwrap_err();
+        let err = match c.advance(0.1, 1e-3, &bad).unwrap_err() {
+            StepError::Input(e) => e,
+            other => panic!("{other:?}"),
+        };
         assert_eq!(err.name.to_string(), name);
         assert!(err.to_string().contains(name));
         let after = c.state();
@@ -178,83 +182,6 @@ fn a_near_singular_start_is_left_without_nan() {
     );
 }
 
-/// The paper's Section V.2 experiment on a pitch plant for the floater:
-/// `I theta'' = -k_r theta - c theta' - g M (x_zmp - x_b)`: hydrostatic stiffness `k_r`, damping
-/// `c`, and a centre of buoyancy at `x_b` from the floater's CG, where the floater floats level
-/// before the experiment (`x_b` = the start configuration's ZMP, as the paper's -110 mm). With
-/// `k_r = g M k_ff` the default feed-forward is exact; the PID part has to do the rest.
-fn pitch_experiment(k_r_error: f64) -> (f64, f64, f64, f64) {
-    let mut config = Config::default();
-    config.controller.mode = Mode::PitchControl;
-    // EE held at 650 mm depth, starting 210 mm aft, as in the paper.
-    config.trajectory.start = [-0.21, 0.65];
-    config.trajectory.end = [-0.21, 0.65];
-    let chain = uvms_zmp::kinematics::Chain::<3>::from_config(&config).unwrap();
-    let q_start = chain
-        .configuration_with_q1(&nalgebra::Vector2::new(-0.21, 0.65), -0.6, 1.0)
-        .unwrap();
-    let mut c = TestbedController::new(&config).unwrap();
-    let inputs0 = Inputs::<3> {
-        q_meas: q_start,
-        ..Inputs::default()
-    };
-    let x_b = c.initialize(0.0, &inputs0).unwrap().x_zmp;
-    config.pitch_control.delta_x0 = x_b;
-    let mut c = TestbedController::new(&config).unwrap();
-    c.initialize(0.0, &inputs0).unwrap();
-    let mut inputs = inputs0;
-    let (total_mass, g) = (12.0, 9.81);
-    let k_r = g * total_mass * config.pitch_control.k_ff * k_r_error;
-    let (inertia, damping) = (1.5, 25.0);
-    let (mut theta, mut omega) = (0.0f64, 0.0f64);
-    let target = -20f64.to_radians();
-    let dt = 1e-3;
-    let (mut max_depth_error, mut at_20_s, mut delta_at_20_s) = (0.0f64, 0.0, 0.0);
-    for k in 0..40_000 {
-        inputs.q_meas = c.last_outputs().q_cmd;
-        inputs.pitch_meas = theta;
-        inputs.pitch_rate_meas = omega;
-        // -20 deg at t = 0, back to level at t = 20 s.
-        inputs.pitch_ref = if k < 20_000 { target } else { 0.0 };
-        let o = *c.advance(k as f64 * dt, dt, &inputs).unwrap();
-        let alpha = (-k_r * theta - damping * omega - g * total_mass * (o.x_zmp - x_b)) / inertia;
-        omega += alpha * dt;
-        theta += omega * dt;
-        max_depth_error = max_depth_error.max(o.ee_error);
-        if k == 19_999 {
-            at_20_s = theta;
-            delta_at_20_s = o.delta_x - x_b;
-        }
-    }
-    (at_20_s, theta, max_depth_error, delta_at_20_s)
-}
-
-#[test]
-fn pitch_control_reaches_the_commanded_pitch_and_holds_the_depth() {
-    // An exact feed-forward, and plants 30 % stiffer and softer than it assumes.
-    for k_r_error in [1.0, 1.3, 0.7] {
-        let (at_20_s, end, depth_error, delta) = pitch_experiment(k_r_error);
-        let deg = |x: f64| x.to_degrees();
-        assert!(
-            (deg(at_20_s) + 20.0).abs() < 0.5,
-            "k_r x{k_r_error}: pitch {} deg after 20 s",
-            deg(at_20_s)
-        );
-        // Nose-down needs the ZMP forward of the centre of buoyancy (the paper: +100 mm).
-        assert!(delta > 0.05, "k_r x{k_r_error}: ZMP shift {delta} m");
-        assert!(
-            deg(end).abs() < 0.5,
-            "k_r x{k_r_error}: back to level: {} deg",
-            deg(end)
-        );
-        // The paper holds the depth within 5 mm on hardware.
-        assert!(
-            depth_error < 5e-3,
-            "k_r x{k_r_error}: depth held within {depth_error} m"
-        );
-    }
-}
-
 #[test]
 fn state_words_round_trip_and_refuse_garbage() {
     let (mut c, mut inputs) = started(Mode::RedundancyResolution);
@@ -278,7 +205,7 @@ fn state_words_round_trip_and_refuse_garbage() {
         None
     );
     // A flag that is not 0 or 1, and a status that is not an integer.
-    let flag_at = 1 + 3 + 3 + 1 + 2 + 2;
+    let flag_at = 1 + 3 + 3 + 3 + 1 + 1 + 2 + 2;
     for (index, value) in [
         (flag_at, 0.5),
         (words.len() - 1, 1.5),
@@ -292,4 +219,85 @@ fn state_words_round_trip_and_refuse_garbage() {
             None
         );
     }
+}
+
+#[test]
+fn bad_times_and_steps_are_refused_by_name_and_change_nothing() {
+    let (mut c, mut inputs) = started(Mode::RedundancyResolution);
+    for k in 0..50 {
+        inputs.q_meas = c.last_outputs().q_cmd;
+        c.advance(k as f64 * 1e-3, 1e-3, &inputs).unwrap();
+    }
+    let before = c.state();
+    let cases: [(f64, f64, &str); 7] = [
+        (0.05, 0.0, "`h`"),
+        (0.05, -1e-3, "`h`"),
+        (0.05, f64::NAN, "`h`"),
+        (0.05, f64::INFINITY, "`h`"),
+        (f64::NAN, 1e-3, "`t`"),
+        (f64::NEG_INFINITY, 1e-3, "`t`"),
+        (0.05, 1e4, "100000"),
+    ];
+    for (t, h, needle) in cases {
+        let err = c.advance(t, h, &inputs).unwrap_err();
+        assert!(err.to_string().contains(needle), "t = {t}, h = {h}: {err}");
+        assert_eq!(c.state(), before, "t = {t}, h = {h} changed the state");
+    }
+    // The sub-step cap is the documented one: just below it is taken, just above refused.
+    let internal = 1e-3;
+    let mut d = c;
+    assert!(d
+        .advance(0.05, internal * MAX_SUBSTEPS as f64, &inputs)
+        .is_ok());
+    assert!(matches!(
+        c.advance(0.05, internal * (MAX_SUBSTEPS as f64 + 1.0), &inputs),
+        Err(StepError::TooManySubsteps { .. })
+    ));
+    // The real-time step refuses the same.
+    for (t, dt) in [
+        (0.05, 0.0),
+        (0.05, f64::NAN),
+        (0.05, -1.0),
+        (f64::NAN, 1e-3),
+    ] {
+        assert!(c.step(t, dt, &inputs).is_err(), "step({t}, {dt})");
+        assert_eq!(c.state(), before);
+    }
+    let err = c.initialize(f64::NAN, &inputs).unwrap_err();
+    assert!(err.to_string().contains("`t0`"), "{err}");
+}
+
+#[test]
+fn an_external_reference_out_of_reach_is_flagged_while_it_is() {
+    let mut config = Config::default();
+    config.trajectory.source = TrajectorySource::External;
+    let mut c = TestbedController::new(&config).unwrap();
+    let mut inputs = Inputs::<3> {
+        q_meas: Q0,
+        ee_ref: [0.0, 0.55],
+        ..Inputs::default()
+    };
+    c.initialize(0.0, &inputs).unwrap();
+    let (_, outer) = c.reach();
+    assert!((outer - 0.68).abs() < 1e-12);
+    let mut seen = Vec::new();
+    for k in 0..3000 {
+        // In reach, then 1.1 m from joint 1 for a second, then back.
+        inputs.ee_ref = if (1000..2000).contains(&k) {
+            [1.0, 0.55]
+        } else {
+            [0.0, 0.55]
+        };
+        inputs.q_meas = c.last_outputs().q_cmd;
+        let o = *c.advance(k as f64 * 1e-3, 1e-3, &inputs).unwrap();
+        seen.push(o.status & Flags::OUT_OF_REACH != 0);
+        // The limits hold all the same.
+        assert!(o.qd_cmd.iter().all(|v| v.abs() <= 1.5 + 1e-12));
+    }
+    assert!(seen[..1000].iter().all(|b| !b), "set before");
+    assert!(
+        seen[1000..2000].iter().all(|b| *b),
+        "not set while out of reach"
+    );
+    assert!(seen[2000..].iter().all(|b| !b), "not cleared after");
 }

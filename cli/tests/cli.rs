@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader, Read};
 use std::path::PathBuf;
 use std::process::{Command, Output, Stdio};
 
-use uvms_zmp::config::DEFAULT_CONFIG_TOML;
+use uvms_zmp::config::{DEFAULT_CONFIG_TOML, PITCH_EXPERIMENT_TOML};
 use uvms_zmp::Config;
 
 fn uvms_zmp() -> Command {
@@ -154,7 +154,7 @@ fn simulate_writes_its_default_files_into_the_current_directory() {
         "{table}"
     );
     let csv = fs::read_to_string(dir.join("reproduction.csv")).unwrap();
-    assert!(csv.starts_with(uvms_zmp::simulation::CSV_HEADER));
+    assert!(csv.starts_with(&uvms_zmp::simulation::csv_header()));
     assert!(
         csv.lines().count() > 2 * 6000,
         "{} lines",
@@ -225,4 +225,124 @@ fn a_bad_config_fails_naming_the_file() {
         assert!(!err.contains("panicked"), "{err}");
     }
     assert!(!dir.join("reproduction.csv").exists());
+}
+
+#[test]
+fn default_config_prints_the_pitch_experiment_on_request() {
+    let out = uvms_zmp()
+        .args(["default-config", "--pitch-experiment"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_eq!(
+        String::from_utf8(out.stdout).unwrap(),
+        PITCH_EXPERIMENT_TOML
+    );
+}
+
+#[test]
+fn simulate_refuses_the_pitch_feedback_mode_and_says_where_it_runs() {
+    let dir = scratch("pitch-mode");
+    let file = dir.join("pitch.toml");
+    fs::write(&file, "[controller]\nmode = \"pitch_control\"\n").unwrap();
+    let out = uvms_zmp()
+        .current_dir(&dir)
+        .arg("simulate")
+        .arg("--config")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("pitch.toml") && err.contains("pitch-experiment"),
+        "{err}"
+    );
+    assert!(!dir.join("reproduction.csv").exists());
+}
+
+#[test]
+fn an_unreachable_trajectory_is_refused_with_the_file_and_the_distances() {
+    let dir = scratch("reach");
+    let file = dir.join("far.toml");
+    fs::write(&file, "[trajectory]\nend = [1.0, 0.55]\n").unwrap();
+    let out = uvms_zmp()
+        .current_dir(&dir)
+        .arg("simulate")
+        .arg("--config")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert!(!out.status.success());
+    for needle in [
+        "far.toml",
+        "trajectory.end",
+        "1.0966 m",
+        "reach of 0.6800 m",
+    ] {
+        assert!(err.contains(needle), "no {needle:?} in {err}");
+    }
+}
+
+#[test]
+fn a_start_out_of_reach_names_the_file_and_the_field() {
+    let dir = scratch("start");
+    let file = dir.join("start.toml");
+    fs::write(&file, "[simulation]\nq1 = -1.5\n").unwrap();
+    let out = uvms_zmp()
+        .current_dir(&dir)
+        .arg("simulate")
+        .arg("--config")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert!(!out.status.success());
+    for needle in ["start.toml", "simulation.q1", "out of reach"] {
+        assert!(err.contains(needle), "no {needle:?} in {err}");
+    }
+}
+
+#[test]
+fn the_pitch_experiment_runs_both_laws_and_writes_its_files() {
+    let dir = scratch("pitch-experiment");
+    let out = uvms_zmp()
+        .current_dir(&dir)
+        .arg("pitch-experiment")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let table = String::from_utf8(out.stdout).unwrap();
+    assert!(table.contains("RR") && table.contains("pitch"), "{table}");
+    assert!(table.contains("pitch held"), "{table}");
+    assert!(!table.contains("warning"), "{table}");
+    let csv = fs::read_to_string(dir.join("pitch_experiment.csv")).unwrap();
+    assert!(csv.lines().count() > 2 * 70_000);
+    let json = fs::read_to_string(dir.join("pitch_experiment.json")).unwrap();
+    assert!(json.contains("\"pitch_held\""), "{json}");
+}
+
+#[test]
+fn a_slowed_task_prints_a_warning_and_a_status_row() {
+    // Joints too slow for the line: the task is slowed, and the table and a warning say so.
+    let dir = scratch("slow");
+    let file = dir.join("slow.toml");
+    let mut text = String::from("[trajectory]\nduration = 0.5\n");
+    text.push_str("[simulation]\nt_end = 1.0\n");
+    fs::write(&file, text).unwrap();
+    let out = uvms_zmp()
+        .current_dir(&dir)
+        .arg("simulate")
+        .arg("--config")
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let table = String::from_utf8(out.stdout).unwrap();
+    assert!(table.contains("status values seen"), "{table}");
+    assert!(
+        table.contains("warning: PI: the task was slowed") && table.contains("(status value 16)"),
+        "{table}"
+    );
 }
