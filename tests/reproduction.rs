@@ -292,3 +292,18 @@ mod zmp_paths_agree {
         }
     }
 }
+
+/// Every CSV column is documented, with its unit, where the user reads about the files.
+#[test]
+fn every_csv_column_is_documented_with_its_unit() {
+    let doc = include_str!("../docs/reproduction.md");
+    for (name, unit, _) in simulation::CSV_COLUMNS {
+        let unit = if unit.is_empty() { "–" } else { unit };
+        let row = format!("| `{name}` | {unit} |");
+        assert!(doc.contains(&row), "docs/reproduction.md lacks the row {row:?}");
+    }
+    assert_eq!(
+        simulation::csv_header().split(',').count(),
+        simulation::CSV_COLUMNS.len()
+    );
+}

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Benchmarks (not tests) of issue 3, section 6: the FMU cycle
+# Benchmarks (not tests) of the FMU cycle
 #   set the inputs, fmi2DoStep (h = 1 ms, RR mode), get the outputs
 # natively through the C ABI (dlopen host, tests/bench/native_bench.c) and
 # under fmpy's FMU2Slave (tests/bench/fmpy_bench.py), for the controller FMU

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The importer tests of issue 3, section 5 (called by the README's test command):
+# The importer tests of the FMU (called by the README's test command):
 #   1. tests/setup_python.sh (pinned fmpy, libcosimpy, pytest in .venv)
 #   2. cargo xtask fmu -> <target dir>/fmu/UvmsZmpController.fmu (target/, or
 #      $CARGO_TARGET_DIR; a relative one is relative to the current directory)

@@ -1150,6 +1150,135 @@ static void t_status_and_step_sizes(void) {
     api.FreeInstance(c);
 }
 
+/* ---- behaviour of the controller FMU beyond the generic checks (skipped for other FMUs) ---- */
+
+static int real_in_index(const char *name) {
+    for (int i = 0; i < PROFILE_N_REAL_IN; i++)
+        if (strcmp(PROFILE_REAL_IN[i].name, name) == 0) return i;
+    return -1;
+}
+
+static int int_out_index(const char *name) {
+    for (int i = 0; i < PROFILE_N_INT_OUT; i++)
+        if (strcmp(PROFILE_INT_OUT[i].name, name) == 0) return i;
+    return -1;
+}
+
+static void t_too_long_step_refused(void) {
+    /* The controller takes at most a fixed number of internal steps per fmi2DoStep: a step of
+     * 1e4 s is refused at once with fmi2Error, logged naming h, and changes nothing. */
+    if (!find_var(PROFILE_REAL_FIXED, PROFILE_N_REAL_FIXED, "internal_step")) {
+        fprintf(stderr, "    skipped: no internal_step parameter\n");
+        return;
+    }
+    int mode = mode_param() ? 1 : 0;
+    fmi2Component a = new_initialized("too long", NULL, mode);
+    fmi2Component b = new_initialized("never refused", NULL, mode);
+    CHECK(a && b, "instantiate");
+    if (!a || !b) goto out;
+    CHECK(run_trace(a, 0, 50, 0, trace_a) == 0 && run_trace(b, 0, 50, 0, trace_b) == 0, "50 steps");
+    Outputs before, after;
+    get_outputs(a, &before);
+    int mark = log_count;
+    fmi2Status s = api.DoStep(a, 50 * H, 1e4, fmi2True);
+    CHECK(s == fmi2Error, "DoStep(h = 1e4) returned %s", st_name(s));
+    CHECK(log_find(mark, fmi2Error, "step size `h` = 10000 s needs 10000000 internal steps") >= 0,
+          "no error naming h");
+    CHECK(get_outputs(a, &after) == fmi2OK && outputs_equal(&before, &after, 1), "outputs unchanged");
+    double last = -1;
+    CHECK(api.GetRealStatus(a, fmi2LastSuccessfulTime, &last) == fmi2OK && fabs(last - 50 * H) < 1e-12,
+          "last successful time %.17g", last);
+    CHECK(run_trace(a, 50, 100, 0, trace_c) == 0 && run_trace(b, 50, 100, 0, trace_d) == 0, "50 more");
+    CHECK(traces_equal(trace_c, trace_d, 50, "after the refusal vs never refused"), "state unchanged");
+    if (cur_failed) log_dump(mark);
+out:
+    if (a) api.FreeInstance(a);
+    if (b) api.FreeInstance(b);
+}
+
+static void t_out_of_reach_warning(void) {
+    /* An external EE reference out of the arm's reach: status value 32 while it lasts, one
+     * warning (and DoStep = fmi2Warning) when it starts, one event line when it ends. */
+    const ProfileVar *src = find_var(PROFILE_INT_FIXED, PROFILE_N_INT_FIXED, "trajectory_source");
+    int ix = real_in_index("ee_x_ref"), is = int_out_index("controller_status");
+    if (!src || ix < 0 || is < 0) {
+        fprintf(stderr, "    skipped: no trajectory_source, ee_x_ref or controller_status\n");
+        return;
+    }
+    fmi2Component c = instantiate("reach", NULL);
+    CHECK(c != NULL, "instantiate");
+    if (!c) return;
+    fmi2Integer one = 1;
+    CHECK(api.SetInteger(c, &src->vr, 1, &one) == fmi2OK, "trajectory_source = 1");
+    CHECK(initialize(c, 1) == fmi2OK, "initialize");
+    int mark = log_count, warned_at = -1, n_warned = 0, bits_ok = 1;
+    for (int k = 0; k < 300 && !cur_failed; k++) {
+        int far = k >= 100 && k < 150;
+        double u[MAX_IN];
+        inputs_at(k, 0, u);
+        u[ix] = far ? 1.0 : 0.0;
+        CHECK(api.SetReal(c, in_vr, PROFILE_N_REAL_IN, u) == fmi2OK, "SetReal");
+        fmi2Status s = api.DoStep(c, k * H, H, fmi2True);
+        CHECK(s == fmi2OK || s == fmi2Warning, "step %d returned %s", k, st_name(s));
+        if (s == fmi2Warning) {
+            n_warned++;
+            warned_at = k;
+        }
+        Outputs o;
+        get_outputs(c, &o);
+        if (((o.i[is] & 32) != 0) != far) bits_ok = 0;
+    }
+    CHECK(n_warned == 1 && warned_at == 100, "fmi2Warning %d times, last at step %d", n_warned, warned_at);
+    CHECK(bits_ok, "controller_status value 32 set exactly while out of reach");
+    int warnings = 0;
+    for (int i = log_first(mark); i < log_count; i++)
+        if (LOG_AT(i)->status == fmi2Warning) warnings++;
+    CHECK(warnings == 1, "%d warning lines", warnings);
+    CHECK(log_find(mark, fmi2Warning, "ee_x_ref = 1, ee_z_ref = ") >= 0, "the warning names the reference");
+    CHECK(log_find(mark, fmi2Warning, "the arm reaches 0.68 m from joint 1") >= 0, "the warning gives the reach");
+    CHECK(log_find(mark, fmi2OK, "within the arm's reach again") >= 0, "no event line on recovery");
+    if (cur_failed) log_dump(mark);
+    api.FreeInstance(c);
+}
+
+static void t_serialized_state_carries_parameters(void) {
+    /* A blob of an instance with a non-default Integer parameter, restored into a fresh instance
+     * with the defaults: the parameter comes back, and the runs continue identically. */
+    const ProfileVar *src = find_var(PROFILE_INT_FIXED, PROFILE_N_INT_FIXED, "trajectory_source");
+    if (!src) {
+        fprintf(stderr, "    skipped: no trajectory_source\n");
+        return;
+    }
+    fmi2Component a = instantiate("params A", NULL), b = NULL;
+    fmi2Byte *blob = NULL;
+    CHECK(a != NULL, "instantiate");
+    if (!a) return;
+    fmi2Integer one = 1, got = -1;
+    CHECK(api.SetInteger(a, &src->vr, 1, &one) == fmi2OK && initialize(a, 1) == fmi2OK, "A with source 1");
+    CHECK(run_trace(a, 0, 100, 0, trace_a) == 0, "A 100 steps");
+    fmi2FMUstate s = NULL, sb = NULL;
+    size_t size = 0;
+    CHECK(api.GetFMUstate(a, &s) == fmi2OK && api.SerializedFMUstateSize(a, s, &size) == fmi2OK, "size");
+    blob = malloc(size ? size : 1);
+    CHECK(api.SerializeFMUstate(a, s, blob, size) == fmi2OK, "serialize");
+    api.FreeFMUstate(a, &s);
+    CHECK(run_trace(a, 100, 200, 0, trace_b) == 0, "A 100..200");
+    b = new_initialized("params B", NULL, 1);
+    CHECK(b != NULL, "B with the defaults");
+    if (!b) goto out;
+    CHECK(api.GetInteger(b, &src->vr, 1, &got) == fmi2OK && got == src->start, "B's default");
+    CHECK(api.DeSerializeFMUstate(b, blob, size, &sb) == fmi2OK && sb && api.SetFMUstate(b, sb) == fmi2OK,
+          "restore into B");
+    if (sb) api.FreeFMUstate(b, &sb);
+    CHECK(api.GetInteger(b, &src->vr, 1, &got) == fmi2OK && got == 1, "trajectory_source restored: %d", got);
+    CHECK(run_trace(b, 100, 200, 0, trace_c) == 0, "B 100..200");
+    CHECK(traces_equal(trace_b, trace_c, 100, "restored with its parameters"), "identical");
+out:
+    free(blob);
+    api.FreeInstance(a);
+    if (b) api.FreeInstance(b);
+}
+
 int main(int argc, char **argv) {
     if (argc != 3) {
         fprintf(stderr, "usage: %s FMU_DIR ODD_DIR\n", argv[0]);
@@ -1192,6 +1321,9 @@ int main(int argc, char **argv) {
     run_test("non-finite inputs refused, named, outputs kept", t_non_finite_inputs);
     run_test("Terminate keeps values, FreeInstance without Terminate, Reset", t_lifecycle);
     run_test("status queries and variable step sizes", t_status_and_step_sizes);
+    run_test("a step needing too many internal steps is refused and changes nothing", t_too_long_step_refused);
+    run_test("an EE reference out of reach: one warning, status value 32 while it lasts", t_out_of_reach_warning);
+    run_test("a serialized state carries the Integer parameters", t_serialized_state_carries_parameters);
     printf("# host_test %s: %d passed, %d failed\n", PROFILE_MODEL_IDENTIFIER, n_passed, n_failed);
     /* the library is not dlclose'd: sanitizer reports keep its symbols */
     return n_failed > 99 ? 99 : n_failed;

@@ -7,6 +7,8 @@ tests/run_importer_tests.sh sets them):
                       the target dir as cargo sees it: target/, or $CARGO_TARGET_DIR)
   UVMS_REFERENCE_FMU  a prebuilt trivial reference FMU (default: built into a temp dir)
   UVMS_SIM_CSV        a CSV of the core's reproduction run (default: run the Rust binary)
+  UVMS_PITCH_CSV      a CSV of the core's Section V.2 run (default: run the Rust binary's
+                      pitch-experiment)
 """
 import json
 import os
@@ -53,6 +55,31 @@ def reference_fmu(tmp_path_factory) -> str:
     return str(out / "TrivialReference.fmu")
 
 
+def run_core(cmd, out):
+    """Runs a core simulation command that writes the CSV `out`."""
+    # cargo runs in ROOT: an absolute target directory keeps it the one cargo would use from here
+    env = {**os.environ, "CARGO_TARGET_DIR": str(cargo_target_dir())}
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    if proc.returncode != 0 or not out.is_file():
+        pytest.fail(f"core simulation {' '.join(cmd)} failed ({proc.returncode}):\n"
+                    f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+
+
+@pytest.fixture(scope="session")
+def core_pitch_run(tmp_path_factory) -> dict:
+    """The RR run of the core's Section V.2 simulation (config/pitch_experiment.toml on the
+    hydrostatic pitch model), {column: [values]}, the columns the tests compare."""
+    columns = {"t", "q_cmd_1", "q_cmd_2", "q_cmd_3", "x_zmp", "zmp_target", "ee_z", "pitch"}
+    given = os.environ.get("UVMS_PITCH_CSV")
+    if given:
+        return sup.read_sim_csv(given, methods={"RR"}, columns=columns)["RR"]
+    out = tmp_path_factory.mktemp("core_pitch_run") / "pitch_experiment.csv"
+    run_core(sup.pitch_experiment_command(out), out)
+    runs = sup.read_sim_csv(out, methods={"RR"}, columns=columns)
+    out.unlink()  # 50 MB
+    return runs["RR"]
+
+
 @pytest.fixture(scope="session")
 def core_run(tmp_path_factory) -> dict:
     """The Rust simulation's rows, {method: {column: [values]}}."""
@@ -60,13 +87,7 @@ def core_run(tmp_path_factory) -> dict:
     if given:
         return sup.read_sim_csv(given)
     out = tmp_path_factory.mktemp("core_run") / "simulation.csv"
-    cmd = sup.core_simulation_command(out)
-    # cargo runs in ROOT: an absolute target directory keeps it the one cargo would use from here
-    env = {**os.environ, "CARGO_TARGET_DIR": str(cargo_target_dir())}
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
-    if proc.returncode != 0 or not out.is_file():
-        pytest.fail(f"core simulation {' '.join(cmd)} failed ({proc.returncode}):\n"
-                    f"{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    run_core(sup.core_simulation_command(out), out)
     runs = sup.read_sim_csv(out)
     summary = out.with_suffix(".json")
     if summary.is_file():

@@ -1,19 +1,24 @@
 """Helpers shared by the importer tests: closed-loop runs of the controller
 FMU through fmpy, the figures of the paper's section IV computed from a time
-series, and reading the core simulation's CSV.
+series, reading the core simulation's CSV, and an fmpy slave whose log
+messages are recorded.
 
 The FMU is driven only through the FMI 2.0 API and its modelDescription.xml
 names; the figures are computed by the same function for the FMU's trace and
-for the Rust simulation's CSV, so the comparison is like for like.
+for the Rust simulation's CSV, so the comparison is like for like. The CSV's
+columns are named as the FMU's variables (q_cmd_1, x_zmp, zmp_target, ...).
 """
 import csv
 import math
 import os
 import shlex
+from ctypes import byref
 from dataclasses import dataclass
 
-from fmpy import extract, read_model_description, simulate_fmu
-from fmpy.fmi2 import FMU2Slave
+from fmpy import calloc, extract, free, read_model_description, simulate_fmu
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.logging import addLoggerProxy
 
 H = 1e-3          # communication step [s] (the core simulation runs at 1 kHz)
 T_END = 6.0       # the paper's run [s]
@@ -22,30 +27,48 @@ Q_CMD = ["q_cmd_1", "q_cmd_2", "q_cmd_3"]
 MODES = {"PI": 0, "RR": 1}
 
 
-def core_simulation_command(csv_path) -> list:
-    """The command that writes the core's reproduction CSV (every signal, both methods).
-
-    Kept in one place; UVMS_SIM_CMD overrides it ({csv} and {json} are replaced
-    by the output paths; the JSON summary goes next to the CSV).
-    """
-    template = os.environ.get(
-        "UVMS_SIM_CMD",
-        "cargo run --release --quiet --bin uvms-zmp -- simulate --csv {csv} --json {json}")
+def _command(env_var, default, csv_path) -> list:
+    template = os.environ.get(env_var, default)
     json_path = os.path.splitext(str(csv_path))[0] + ".json"
     return [part.replace("{csv}", str(csv_path)).replace("{json}", json_path)
             for part in shlex.split(template)]
 
 
-def read_sim_csv(path) -> dict:
-    """{method: {column: [float...]}} from the core simulation's CSV."""
+def core_simulation_command(csv_path) -> list:
+    """The command that writes the core's Section IV CSV (every signal, PI and RR).
+
+    Kept in one place; UVMS_SIM_CMD overrides it ({csv} and {json} are replaced
+    by the output paths; the JSON summary goes next to the CSV).
+    """
+    return _command("UVMS_SIM_CMD",
+                    "cargo run --release --quiet --bin uvms-zmp -- simulate --csv {csv} --json {json}",
+                    csv_path)
+
+
+def pitch_experiment_command(csv_path) -> list:
+    """The command that writes the core's Section V.2 CSV (RR and pitch feedback on the
+    hydrostatic pitch model, config/pitch_experiment.toml); UVMS_PITCH_CMD overrides it."""
+    return _command("UVMS_PITCH_CMD",
+                    "cargo run --release --quiet --bin uvms-zmp -- pitch-experiment --csv {csv} --json {json}",
+                    csv_path)
+
+
+def read_sim_csv(path, methods=None, columns=None) -> dict:
+    """{method: {column: [float...]}} from the core simulation's CSV, optionally only
+    some methods and columns."""
     runs = {}
     with open(path, newline="") as f:
-        for row in csv.DictReader(f):
-            cols = runs.setdefault(row["method"], {})
-            for key, val in row.items():
-                if key == "method":
-                    continue
-                cols.setdefault(key, []).append(float(val))
+        reader = csv.reader(f)
+        header = next(reader)
+        keep = [(i, name) for i, name in enumerate(header)
+                if name != "method" and (columns is None or name in columns)]
+        for row in reader:
+            method = row[0]
+            if methods is not None and method not in methods:
+                continue
+            cols = runs.setdefault(method, {name: [] for _, name in keep})
+            for i, name in keep:
+                cols[name].append(float(row[i]))
     return runs
 
 
@@ -71,7 +94,7 @@ def figures(t, tracking_error, x_zmp, delta_x) -> Figures:
 
 
 def core_figures(run: dict) -> Figures:
-    return figures(run["t"], run["tracking_error"], run["x_zmp"], run["delta_x"])
+    return figures(run["t"], run["ee_error"], run["x_zmp"], run["zmp_target"])
 
 
 def variables(fmu_path) -> dict:
@@ -83,13 +106,12 @@ def closed_loop_run(fmu_path, mode: int, q0, t_end=T_END, h=H) -> dict:
     """Runs the FMU with fmpy's simulate_fmu, ideal servos: before every step
     q_meas is set to the q_cmd of the step before (step_finished callback).
 
-    Returns {name: [values]} with 't' and every output, sampled at t = 0 and
-    after every step, plus the FMU's delta_x parameter under 'delta_x'.
+    Returns {name: [values]} with 't' and every output (Real and Integer),
+    sampled at t = 0 and after every step.
     """
     md = read_model_description(fmu_path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    outputs = [v.name for v in md.modelVariables
-               if v.causality == "output" and v.type == "Real"]
+    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
     unzipdir = extract(fmu_path)
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
                     modelIdentifier=md.coSimulation.modelIdentifier,
@@ -107,14 +129,91 @@ def closed_loop_run(fmu_path, mode: int, q0, t_end=T_END, h=H) -> dict:
         result = simulate_fmu(fmu_path, start_time=0.0, stop_time=t_end, output_interval=h,
                               start_values=start, output=outputs, fmu_instance=fmu,
                               step_finished=ideal_servos, model_description=md)
-        delta_x = fmu.getReal([vr["delta_x"]])[0]
     finally:
         fmu.freeInstance()
     trace = {name: [float(x) for x in result[name]] for name in result.dtype.names}
     trace["t"] = trace.pop("time")
-    trace["delta_x"] = delta_x
     return trace
 
 
 def fmu_figures(trace: dict) -> Figures:
-    return figures(trace["t"], trace["ee_error"], trace["x_zmp"], trace["delta_x"])
+    return figures(trace["t"], trace["ee_error"], trace["x_zmp"], trace["zmp_target"])
+
+
+_LOGS = {}          # instance name -> [(status, category, message)]
+_CALLBACKS = None   # one set for every LoggedSlave: fmpy's logger proxy keeps a single target
+
+
+def _record(env, instance, status, category, message):
+    log = _LOGS.get(instance.decode())
+    if log is None:  # an instance with fmpy's default callbacks: print, as fmpy would
+        print(f"[{status}] {instance.decode()}: {message.decode()}")
+    else:
+        log.append((status, category.decode(), message.decode()))
+
+
+def _callbacks():
+    global _CALLBACKS
+    if _CALLBACKS is None:
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(_record)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(cb))  # formats the variadic message in C, then calls _record
+        _CALLBACKS = cb
+    return _CALLBACKS
+
+
+class LoggedSlave:
+    """An FMU2Slave instantiated with a logger that records every message of this
+    instance as (status, category, message) in `log`; `logging_on` as
+    fmi2Instantiate's loggingOn. Live instances need distinct names."""
+
+    def __init__(self, fmu_path, name="logged", logging_on=True):
+        self.md = read_model_description(fmu_path)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.name = name
+        self.log = _LOGS[name] = []
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(fmu_path),
+                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.fmu.instantiate(callbacks=_callbacks(), loggingOn=logging_on)
+        self.t = 0.0
+
+    def init(self, integers=None, reals=None):
+        f = self.fmu
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        for name, value in (integers or {}).items():
+            f.setInteger([self.vr[name]], [value])
+        for name, value in (reals or {}).items():
+            f.setReal([self.vr[name]], [value])
+        f.exitInitializationMode()
+
+    def step(self, h=H, servo=True):
+        """One fmi2DoStep from the FMU's time (ideal servos first); returns its
+        status; the time moves on unless the step failed."""
+        f = self.fmu
+        if servo:
+            f.setReal([self.vr[n] for n in Q_MEAS], f.getReal([self.vr[n] for n in Q_CMD]))
+        status = f.fmi2DoStep(f.component, self.t, h, 1)
+        if status <= 1:
+            self.t += h
+        return status
+
+    def reals(self, names):
+        return self.fmu.getReal([self.vr[n] for n in names])
+
+    def status_bits(self):
+        return self.fmu.getInteger([self.vr["controller_status"]])[0]
+
+    def outputs(self):
+        """Every output, Real and Integer, by name."""
+        real = [v.name for v in self.md.modelVariables if v.causality == "output" and v.type == "Real"]
+        out = dict(zip(real, self.reals(real)))
+        out["controller_status"] = self.status_bits()
+        return out
+
+    def free(self):
+        self.fmu.freeInstance()
+        _LOGS.pop(self.name, None)

@@ -1,7 +1,9 @@
 """fmpy's simulate_fmu runs the controller FMU closed loop with ideal servos
 (q_meas fed back from q_cmd every step) in PI and RR mode and reproduces the
-core library's section IV figures, computed from the Rust simulation's CSV by
-the same function, within 0.1 mm (and the zero crossing within one step)."""
+core library's section IV run: its figures, computed from the Rust
+simulation's CSV by the same function, within 0.1 mm (the zero crossing
+within one step), and every signal that the CSV and the FMU name alike at
+every sample."""
 import math
 
 import pytest
@@ -18,7 +20,7 @@ def fmu_runs(controller_fmu, core_run):
     runs = {}
     for method, mode in sup.MODES.items():
         core = core_run[method]
-        q0 = [core[f"q_{i}"][0] for i in (1, 2, 3)]
+        q0 = [core[f"q_cmd_{i}"][0] for i in (1, 2, 3)]
         runs[method] = sup.closed_loop_run(controller_fmu, mode, q0)
     return runs
 
@@ -58,18 +60,30 @@ def test_zmp_error_at_6s_matches_core(method, fmu_runs, core_run):
     assert abs(ours - core) <= TOL_M, f"{method}: FMU {ours * 1e3:.4f} mm vs core {core * 1e3:.4f} mm"
 
 
+# The CSV's columns that are the FMU's outputs of the same name, and how closely they must agree
+# at every sample (the CSV prints 12 significant digits or decimals; the FMU's clock adds up its
+# steps where the simulation multiplies, which moves the internal reference by rounding only).
+# ee_x, ee_z and ee_error are not compared: the CSV's are those of the commanded joints at the end
+# of the step, the FMU's those of the measured joints (ideal servos: one step behind).
+SAME_SIGNALS = {name: 1e-9 for name in (
+    "q_cmd_1", "q_cmd_2", "q_cmd_3", "qd_cmd_1", "qd_cmd_2", "qd_cmd_3",
+    "ee_x_des", "ee_z_des", "x_zmp", "zmp_target", "xi", "sigma_min")}
+
+
 @pytest.mark.parametrize("method", list(sup.MODES))
 def test_trajectories_match_core_at_every_step(method, fmu_runs, core_run):
-    """Stronger than the figures: x_zmp and the commanded joints agree at every sample."""
+    """Stronger than the figures: every signal both name agrees at every sample."""
     ours, core = fmu_runs[method], core_run[method]
     assert len(ours["t"]) == len(core["t"]), (len(ours["t"]), len(core["t"]))
     worst_t = max(abs(a - b) for a, b in zip(ours["t"], core["t"]))
     assert worst_t < 1e-9, f"time grids differ by {worst_t}"
-    worst_zmp = max(abs(a - b) for a, b in zip(ours["x_zmp"], core["x_zmp"]))
-    assert worst_zmp <= TOL_M, f"{method}: x_zmp differs by up to {worst_zmp * 1e3:.4f} mm"
-    for i in (1, 2, 3):
-        worst_q = max(abs(a - b) for a, b in zip(ours[f"q_cmd_{i}"], core[f"q_{i}"]))
-        assert worst_q <= 1e-4, f"{method}: q_cmd_{i} differs by up to {worst_q:.3g} rad"
+    for name, tol in SAME_SIGNALS.items():
+        worst = max(abs(a - b) for a, b in zip(ours[name], core[name]))
+        assert worst <= tol, f"{method}: {name} differs by up to {worst:.3g}"
+    # and the status bits exactly
+    differ = [t for t, a, b in zip(core["t"], ours["controller_status"], core["controller_status"])
+              if int(a) != int(b)]
+    assert differ == [], f"{method}: controller_status differs at t = {differ[:10]}"
 
 
 @pytest.mark.parametrize("mode", [0, 1, 2])

@@ -4,25 +4,32 @@
 //! table ([`mod@variables`]), the mapping of FMI calls onto [`uvms_zmp::controller::Controller`]
 //! ([`UvmsZmp`]), and the 34 C exports, `include!`d from the layer at the bottom of this file.
 //!
-//! - Parameters are collected in a [`Config`] and applied at fmi2ExitInitializationMode, where
-//!   the config is validated; an invalid value is refused naming the FMI parameter and the config
-//!   field.
+//! - Parameters are collected in [`Parameters`] (a [`Config`]) and applied at
+//!   fmi2ExitInitializationMode, where the config is validated; an invalid value is refused
+//!   naming the FMI parameter and the config field.
 //! - Inputs are checked when they are set: a non-finite value is refused (fmi2Error, logged with
-//!   the variable's name), the last valid value stays, and `controller_status` shows bit 8
-//!   (input refused) until the next step has completed.
+//!   the variable's name), the last valid value stays, and `controller_status` shows value 8
+//!   (bit 3, input refused) until the next step has completed.
 //! - fmi2DoStep calls `Controller::advance`, which cuts a long communication step into internal
-//!   sub-steps of at most `internal_step`. No allocation, no locking, no I/O on that path.
+//!   sub-steps of at most `internal_step`. A step it refuses (one that would need more than
+//!   `MAX_SUBSTEPS` internal steps) is fmi2Error with the core's message, and changes nothing.
+//!   No allocation, no locking, no I/O on that path (a log line is formatted only when a status
+//!   bit changes).
+//! - When the EE reference goes out of the arm's reach (status value 32, bit 5), the step logs
+//!   one warning naming the reference and the reach and returns fmi2Warning; when it is back in
+//!   reach, an event line says so.
 
 #![allow(non_snake_case)] // the library name must be the modelIdentifier, UvmsZmpController
 pub mod variables;
 
+use std::fmt;
 use std::path::Path;
 
 use fmi2_export::{
     Category, DefaultExperiment, InstantiateContext, Logger, Model, ModelDescription, ModelResult,
     StateError, StateReader, StateWriter, StepEnd,
 };
-use uvms_zmp::config::{Config, ConfigError, Mode, TrajectorySource};
+use uvms_zmp::config::{Config, ConfigError, Frame, Mode, TrajectorySource};
 use uvms_zmp::controller::{ControllerState, Inputs, Outputs, TestbedController};
 use uvms_zmp::redundancy::Flags;
 
@@ -35,15 +42,15 @@ pub const RESOURCE_CONFIG: &str = "testbed.toml";
 #[derive(Clone, Debug)]
 pub struct UvmsZmp {
     /// Parameters (and the fields not exposed as parameters, from `resources/testbed.toml`).
-    config: Config,
-    /// Built at fmi2ExitInitializationMode from `config`.
+    params: Parameters,
+    /// Built at fmi2ExitInitializationMode from `params`.
     controller: Option<TestbedController>,
     inputs: Inputs<3>,
     /// An input was refused since the last completed step.
     input_refused: bool,
     /// `INPUT_REFUSED` carried into the outputs of the step after a refusal.
     status_extra: u32,
-    /// Status flags of the previous step, to log changes as events.
+    /// Status flags of the previous step, to log changes.
     last_flags: u32,
 }
 
@@ -72,6 +79,7 @@ impl UvmsZmp {
             VR_EE_X_REF => &mut i.ee_ref[0],
             VR_EE_Z_REF => &mut i.ee_ref[1],
             VR_PITCH_REF => &mut i.pitch_ref,
+            VR_DELTA_X_REF => &mut i.delta_x_ref,
             _ => return None,
         })
     }
@@ -85,6 +93,7 @@ impl UvmsZmp {
             VR_EE_X_REF => i.ee_ref[0],
             VR_EE_Z_REF => i.ee_ref[1],
             VR_PITCH_REF => i.pitch_ref,
+            VR_DELTA_X_REF => i.delta_x_ref,
             _ => return None,
         })
     }
@@ -110,49 +119,154 @@ impl UvmsZmp {
             VR_EE_ERROR => o.ee_error,
             VR_SIGMA_MIN => o.sigma_min,
             VR_ZMP_TARGET => o.delta_x,
+            VR_X_ZMP_MEAS => o.x_zmp_meas,
             _ => f64::NAN,
         }
     }
 
-    fn param(vr: u32) -> Option<&'static Param> {
-        vr.checked_sub(VR_PARAM_BASE)
-            .and_then(|i| PARAMS.get(i as usize))
-    }
-
-    fn log_flag_changes(&mut self, t: f64, log: &Logger) {
+    /// Logs the status bits that changed in the step that ended at `t`: an event line per bit
+    /// (category logEvents), except the out-of-reach bit, which logs a warning when it becomes
+    /// set and an event when it clears. Returns whether a warning was logged.
+    fn log_flag_changes(&mut self, t: f64, log: &Logger) -> bool {
         let flags = self.status();
-        if flags != self.last_flags && log.enabled(Category::Events) {
-            let names = [
-                (Flags::DAMPING_ACTIVE, "damping"),
-                (Flags::JOINT_LIMIT_ACTIVE, "joint limit"),
-                (Flags::VELOCITY_SATURATED, "velocity saturation"),
-                (Flags::INPUT_REFUSED, "input refused"),
-                (Flags::TASK_INFEASIBLE, "task infeasible"),
-            ];
-            for (bit, name) in names {
-                if (flags ^ self.last_flags) & bit != 0 {
-                    let now = if flags & bit != 0 {
+        let changed = flags ^ self.last_flags;
+        self.last_flags = flags;
+        if changed == 0 {
+            return false;
+        }
+        if log.enabled(Category::Events) {
+            for b in STATUS_BITS {
+                if changed & b.value != 0 && b.value != Flags::OUT_OF_REACH {
+                    let now = if flags & b.value != 0 {
                         "active"
                     } else {
                         "inactive"
                     };
-                    log.event(format_args!("t = {t}: {name} {now}"));
+                    log.event(format_args!(
+                        "t = {t}: {} {now} (controller_status value {}, bit {})",
+                        b.name,
+                        b.value,
+                        b.bit()
+                    ));
                 }
             }
         }
-        self.last_flags = flags;
+        if changed & Flags::OUT_OF_REACH == 0 {
+            return false;
+        }
+        if flags & Flags::OUT_OF_REACH != 0 {
+            log.warning(format_args!("t = {t}: {}", ReachWarning(self)));
+            true
+        } else {
+            log.event(format_args!(
+                "t = {t}: the EE reference is within the arm's reach again (controller_status value {}, bit {}, cleared)",
+                Flags::OUT_OF_REACH,
+                Flags::OUT_OF_REACH.trailing_zeros()
+            ));
+            false
+        }
     }
 }
 
-/// A config error in FMI terms: the parameter's name when the field is one.
+/// A length for a message: at most 4 decimals, no trailing zeros (`0.68`, `1.0966`).
+struct Metres(f64);
+
+impl fmt::Display for Metres {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let text = format!("{:.4}", self.0);
+        let text = text.trim_end_matches('0').trim_end_matches('.');
+        f.write_str(if text == "-0" { "0" } else { text })
+    }
+}
+
+/// The text of the out-of-reach warning: the reference (by input name for the external source),
+/// its distance from joint 1, and the arm's reach.
+struct ReachWarning<'a>(&'a UvmsZmp);
+
+impl fmt::Display for ReachWarning<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let m = self.0;
+        let (Some(ctrl), Some(o)) = (m.controller.as_ref(), m.outputs()) else {
+            return f.write_str("the EE reference is out of the arm's reach");
+        };
+        let config = &m.params.config;
+        let external = config.trajectory.source == TrajectorySource::External;
+        let (x, z) = if external {
+            (m.inputs.ee_ref[0], m.inputs.ee_ref[1])
+        } else {
+            (o.ee_des[0], o.ee_des[1])
+        };
+        let (s, c) = m.inputs.pitch_meas.sin_cos();
+        let (mx, mz) = (config.mount.x, config.mount.z);
+        let (inner, outer) = ctrl.reach();
+        let bit = Flags::OUT_OF_REACH;
+        let tail = format_args!(
+            "the EE cannot follow it (controller_status value {bit}, bit {}, is set while this lasts)",
+            bit.trailing_zeros()
+        );
+        if config.controller.mode == Mode::PitchControl {
+            // The depth task: the reference is an earth-frame depth.
+            let what = if external {
+                format!("the EE depth reference ee_z_ref = {z}")
+            } else {
+                format!("the internal EE depth reference {z} m")
+            };
+            let mount_depth = -s * mx + c * mz;
+            let d = z - mount_depth;
+            let side = if d >= 0.0 { "below" } else { "above" };
+            return write!(
+                f,
+                "{what} (earth frame) is out of the arm's reach: it is {} m {side} joint 1, and the arm reaches {} m from joint 1; {tail}",
+                Metres(d.abs()),
+                Metres(outer)
+            );
+        }
+        let frame = config.trajectory.frame;
+        let (bx, bz) = match frame {
+            Frame::Body => (x, z),
+            Frame::Earth => (c * x - s * z, s * x + c * z),
+        };
+        let d = ((bx - mx).powi(2) + (bz - mz).powi(2)).sqrt();
+        let frame = match frame {
+            Frame::Body => "body frame",
+            Frame::Earth => "earth frame",
+        };
+        if external {
+            write!(
+                f,
+                "the EE reference ee_x_ref = {x}, ee_z_ref = {z} ({frame})"
+            )?;
+        } else {
+            write!(f, "the internal EE path's point ({x}, {z}) m ({frame})")?;
+        }
+        if d < inner {
+            write!(
+                f,
+                " is out of the arm's reach: it is {} m from joint 1, and the arm reaches no closer than {} m to joint 1; {tail}",
+                Metres(d),
+                Metres(inner)
+            )
+        } else {
+            write!(
+                f,
+                " is out of the arm's reach: it is {} m from joint 1, and the arm reaches {} m from joint 1; {tail}",
+                Metres(d),
+                Metres(outer)
+            )
+        }
+    }
+}
+
+/// A config error in FMI terms: the parameters' names when the field is set by parameters.
 fn describe(e: &ConfigError) -> String {
     match e {
-        ConfigError::Invalid { field, reason } => match param_for_path(field) {
-            Some(p) => format!("parameter '{}' (config field {field}): {reason}", p.name),
-            None => match field.as_str() {
-                "controller.mode" => format!("parameter 'mode': {reason}"),
-                _ => format!("config field {field} (from resources/{RESOURCE_CONFIG}): {reason}"),
-            },
+        ConfigError::Invalid { field, reason } => match parameters_for_path(field).as_slice() {
+            [] => format!("config field {field} (from resources/{RESOURCE_CONFIG}): {reason}"),
+            [name] => format!("parameter '{name}' (config field {field}): {reason}"),
+            names => format!(
+                "parameters '{}' (config field {field}): {reason}",
+                names.join("', '")
+            ),
         },
         other => other.to_string(),
     }
@@ -163,40 +277,43 @@ fn describe(e: &ConfigError) -> String {
 /// The FMU's parameters are the one source of truth for everything they cover: they always
 /// start at their modelDescription start values (the core's defaults), whatever the shipped
 /// file says. `resources/testbed.toml` supplies only the fields that are not FMU parameters
-/// (the reference simulation's settings, link centres of mass and inertias, payload inertia);
-/// it equals the core's defaults as shipped (`tests/generated.rs` pins that). A missing file
-/// means the defaults; an unreadable or invalid one is an error naming the file.
-fn load_config(resource_dir: Option<&Path>) -> ModelResult<Config> {
-    let defaults = Config::default();
+/// (the reference simulation's settings, link centres of mass and inertias); it equals the
+/// core's defaults as shipped (`tests/binding.rs` pins that). A missing file means the
+/// defaults; an unreadable or invalid one is an error naming the file.
+fn load_config(resource_dir: Option<&Path>) -> ModelResult<Parameters> {
+    let defaults = Parameters::defaults();
     let Some(dir) = resource_dir else {
         return Ok(defaults);
     };
     let path = dir.join(RESOURCE_CONFIG);
-    let mut config = match std::fs::read_to_string(&path) {
+    let config = match std::fs::read_to_string(&path) {
         Ok(text) => Config::from_toml_str(&text)
             .map_err(|e| format!("{}: {}", path.display(), describe(&e)))?,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(defaults),
         Err(e) => return Err(format!("{}: {e}", path.display())),
     };
-    if config.links.len() != defaults.links.len() {
+    if config.links.len() != defaults.config.links.len() {
         return Err(format!(
             "{}: the FMU's controller has {} joints, the file has {}",
             path.display(),
-            defaults.links.len(),
+            defaults.config.links.len(),
             config.links.len()
         ));
     }
+    let mut params = Parameters::new(config);
     for p in PARAMS {
-        (p.set)(&mut config, (p.get)(&defaults));
+        (p.set)(&mut params, (p.get)(&defaults));
     }
-    config.controller.mode = defaults.controller.mode;
-    config.trajectory.source = defaults.trajectory.source;
-    Ok(config)
+    for p in INT_PARAMS {
+        let ok = (p.set)(&mut params, (p.get)(&defaults));
+        debug_assert!(ok, "a default code is valid");
+    }
+    Ok(params)
 }
 
 impl Model for UvmsZmp {
     fn description() -> ModelDescription {
-        let defaults = Config::default();
+        let defaults = Parameters::defaults();
         ModelDescription {
             model_name: "UvmsZmpController",
             model_identifier: "UvmsZmpController",
@@ -210,20 +327,25 @@ impl Model for UvmsZmp {
             variables: variables(&defaults),
             default_experiment: Some(DefaultExperiment {
                 start_time: 0.0,
-                stop_time: defaults.simulation.t_end,
-                step_size: defaults.controller.internal_step,
+                stop_time: defaults.config.simulation.t_end,
+                step_size: defaults.config.controller.internal_step,
                 tolerance: None,
             }),
         }
     }
 
     fn instantiate(ctx: &InstantiateContext<'_>) -> ModelResult<Self> {
-        let config = load_config(ctx.resource_dir)?;
-        let mut inputs = Inputs::<3>::default();
-        inputs.q_meas.copy_from_slice(&config.simulation.q0);
-        inputs.ee_ref = config.trajectory.start;
+        let params = load_config(ctx.resource_dir)?;
+        // Every input at its modelDescription start value (the core's defaults).
+        let defaults = Parameters::defaults();
+        let inputs = Inputs::<3> {
+            q_meas: q_meas_start(&defaults.config),
+            ee_ref: defaults.config.trajectory.start,
+            delta_x_ref: defaults.config.controller.delta_x,
+            ..Inputs::default()
+        };
         Ok(UvmsZmp {
-            config,
+            params,
             controller: None,
             inputs,
             input_refused: false,
@@ -233,7 +355,8 @@ impl Model for UvmsZmp {
     }
 
     fn exit_initialization_mode(&mut self, start_time: f64, log: &Logger) -> ModelResult {
-        let mut controller = TestbedController::new(&self.config).map_err(|e| describe(&e))?;
+        let mut controller =
+            TestbedController::new(&self.params.config).map_err(|e| describe(&e))?;
         controller
             .initialize(start_time, &self.inputs)
             .map_err(|e| e.to_string())?;
@@ -249,8 +372,9 @@ impl Model for UvmsZmp {
         let Some(controller) = self.controller.as_mut() else {
             return Err("the controller was not initialized".into());
         };
-        // `advance` changes nothing when it refuses an input; the snapshot guards against a
-        // non-finite command, which the core's property tests say cannot happen.
+        // `advance` changes nothing when it refuses a step (a step too long for its sub-step
+        // bound: the core's message names `h`); the snapshot guards against a non-finite
+        // command, which the core's property tests say cannot happen.
         let backup = controller.state();
         match controller.advance(t, h, &self.inputs) {
             Ok(out) => {
@@ -268,20 +392,22 @@ impl Model for UvmsZmp {
             0
         };
         self.input_refused = false;
-        self.log_flag_changes(t + h, log);
+        if self.log_flag_changes(t + h, log) {
+            return Ok(StepEnd::Warning);
+        }
         Ok(StepEnd::Continue)
     }
 
     fn get_real(&self, vr: u32) -> f64 {
         // Outputs first: they are what a co-simulation reads every step.
-        if (VR_Q_CMD[0]..=VR_ZMP_TARGET).contains(&vr) {
+        if (VR_Q_CMD[0]..=VR_REAL_OUTPUT_LAST).contains(&vr) {
             return self.output(vr);
         }
         if let Some(v) = self.input(vr) {
             return v;
         }
-        match Self::param(vr) {
-            Some(p) => (p.get)(&self.config),
+        match param(vr) {
+            Some(p) => (p.get)(&self.params),
             None => f64::NAN,
         }
     }
@@ -297,9 +423,9 @@ impl Model for UvmsZmp {
             *slot = value;
             return Ok(());
         }
-        match Self::param(vr) {
+        match param(vr) {
             Some(p) => {
-                (p.set)(&mut self.config, value);
+                (p.set)(&mut self.params, value);
                 Ok(())
             }
             None => Err("not a settable Real".into()),
@@ -307,36 +433,32 @@ impl Model for UvmsZmp {
     }
 
     fn get_integer(&self, vr: u32) -> i32 {
-        match vr {
-            VR_MODE => self.config.controller.mode.code(),
-            VR_TRAJECTORY_SOURCE => self.config.trajectory.source.code(),
-            _ => self.status() as i32,
+        match (vr, int_param(vr)) {
+            (VR_CONTROLLER_STATUS, _) | (_, None) => self.status() as i32,
+            (_, Some(p)) => (p.get)(&self.params),
         }
     }
 
     fn set_integer(&mut self, vr: u32, value: i32) -> ModelResult {
-        match vr {
-            VR_MODE => {
-                self.config.controller.mode =
-                    Mode::from_code(value).ok_or("mode must be 0 (pseudo-inverse), 1 (redundancy resolution) or 2 (pitch control)")?;
-            }
-            VR_TRAJECTORY_SOURCE => {
-                self.config.trajectory.source = TrajectorySource::from_code(value)
-                    .ok_or("trajectory_source must be 0 (internal) or 1 (external)")?;
-            }
-            _ => return Err("not a settable Integer".into()),
+        let p = int_param(vr).ok_or("not a settable Integer")?;
+        if (p.set)(&mut self.params, value) {
+            Ok(())
+        } else {
+            Err(format!("{} must be {}", p.name, p.values))
         }
-        Ok(())
     }
 
-    const STATE_VERSION: u32 = 1;
+    /// 2: the parameters of the Section V.2 experiment, `delta_x_ref`, and the core's new
+    /// controller state layout.
+    const STATE_VERSION: u32 = 2;
 
     fn save_state(&self, w: &mut StateWriter) {
         for p in PARAMS {
-            w.put_f64((p.get)(&self.config));
+            w.put_f64((p.get)(&self.params));
         }
-        w.put_i32(self.config.controller.mode.code());
-        w.put_i32(self.config.trajectory.source.code());
+        for p in INT_PARAMS {
+            w.put_i32((p.get)(&self.params));
+        }
         let i = &self.inputs;
         w.put_f64s(&i.q_meas);
         w.put_f64s(&[
@@ -345,6 +467,7 @@ impl Model for UvmsZmp {
             i.ee_ref[0],
             i.ee_ref[1],
             i.pitch_ref,
+            i.delta_x_ref,
         ]);
         w.put_bool(self.input_refused);
         w.put_u32(self.status_extra);
@@ -360,18 +483,19 @@ impl Model for UvmsZmp {
 
     fn load_state(&mut self, r: &mut StateReader<'_>) -> Result<(), StateError> {
         let invalid = |m: String| StateError::Invalid(m);
+        // Reals first: the Integer switches take the values they switch on from them.
         for p in PARAMS {
-            (p.set)(&mut self.config, r.get_f64()?);
+            (p.set)(&mut self.params, r.get_f64()?);
         }
-        let mode = r.get_i32()?;
-        self.config.controller.mode =
-            Mode::from_code(mode).ok_or_else(|| invalid(format!("mode {mode}")))?;
-        let src = r.get_i32()?;
-        self.config.trajectory.source = TrajectorySource::from_code(src)
-            .ok_or_else(|| invalid(format!("trajectory source {src}")))?;
+        for p in INT_PARAMS {
+            let code = r.get_i32()?;
+            if !(p.set)(&mut self.params, code) {
+                return Err(invalid(format!("{} = {code}", p.name)));
+            }
+        }
         let i = &mut self.inputs;
         r.get_f64s(&mut i.q_meas)?;
-        let mut rest = [0.0; 5];
+        let mut rest = [0.0; 6];
         r.get_f64s(&mut rest)?;
         [
             i.pitch_meas,
@@ -379,6 +503,7 @@ impl Model for UvmsZmp {
             i.ee_ref[0],
             i.ee_ref[1],
             i.pitch_ref,
+            i.delta_x_ref,
         ] = rest;
         self.input_refused = r.get_bool()?;
         self.status_extra = r.get_u32()?;
@@ -387,7 +512,8 @@ impl Model for UvmsZmp {
             self.controller = None;
             return Ok(());
         }
-        let mut c = TestbedController::new(&self.config).map_err(|e| invalid(describe(&e)))?;
+        let mut c =
+            TestbedController::new(&self.params.config).map_err(|e| invalid(describe(&e)))?;
         let mut read_error = None;
         let s = ControllerState::from_words(|| match r.get_f64() {
             Ok(x) => Some(x),
@@ -440,7 +566,7 @@ mod resource_config_tests {
             "[controller]\nkappa = 99.0\nmode = \"pseudo_inverse\"\n[simulation]\ndt = 0.002\n",
             "override",
         );
-        let config = load_config(Some(&dir)).unwrap();
+        let config = load_config(Some(&dir)).unwrap().config;
         let defaults = Config::default();
         assert_eq!(config.controller.kappa, defaults.controller.kappa);
         assert_eq!(config.controller.mode, defaults.controller.mode);
@@ -463,7 +589,7 @@ mod resource_config_tests {
     #[test]
     fn a_missing_file_means_the_defaults() {
         let dir = std::env::temp_dir().join(format!("uvms-zmp-res-{}-none", std::process::id()));
-        assert_eq!(load_config(Some(&dir)).unwrap(), Config::default());
-        assert_eq!(load_config(None).unwrap(), Config::default());
+        assert_eq!(load_config(Some(&dir)).unwrap(), Parameters::defaults());
+        assert_eq!(load_config(None).unwrap(), Parameters::defaults());
     }
 }

@@ -498,6 +498,9 @@ impl<M: Model> Instance<M> {
                     );
                     return fmi2Discard;
                 }
+                if end == StepEnd::Warning {
+                    return fmi2Warning;
+                }
                 fmi2OK
             }
             Err(e) => self.refuse(

@@ -381,6 +381,10 @@ pub enum StepEnd {
     Continue,
     /// The step completed and the model asks the importer to stop (fmi2Terminated = true).
     Terminate,
+    /// The step completed, but not quite right: the model has logged a warning during it
+    /// ([`Logger::warning`]), and fmi2DoStep returns fmi2Warning, as FMI 2.0 pairs a warning
+    /// message with that status. The simulation can go on.
+    Warning,
 }
 
 /// A model error: the message is logged by the layer together with the FMI function's name.

@@ -18,7 +18,8 @@ pub struct Integrator {
     u: f64,
     k: f64,
     y: f64,
-    /// Integer parameter: 1 = panic in the next step, 2 = request termination.
+    /// Integer parameter: 1 = panic in the next step, 2 = request termination, 3 = complete the
+    /// step with a warning.
     trap: i32,
     enabled: bool,
     label: CString,
@@ -55,8 +56,8 @@ impl Model for Integrator {
                     VR_TRAP,
                     0,
                     0,
-                    2,
-                    "1: panic in the next step, 2: ask to terminate",
+                    3,
+                    "1: panic in the next step, 2: ask to terminate, 3: step with a warning",
                 ),
                 Variable::boolean_parameter("enabled", VR_ENABLED, true, "integrate at all"),
                 Variable {
@@ -97,7 +98,7 @@ impl Model for Integrator {
         Ok(())
     }
 
-    fn do_step(&mut self, _t: f64, h: f64, _log: &Logger) -> ModelResult<StepEnd> {
+    fn do_step(&mut self, t: f64, h: f64, log: &Logger) -> ModelResult<StepEnd> {
         match self.trap {
             1 => panic!("trap 100% sprung"),
             2 => return Ok(StepEnd::Terminate),
@@ -105,6 +106,10 @@ impl Model for Integrator {
         }
         if self.enabled {
             self.y += self.k * self.u * h;
+        }
+        if self.trap == 3 {
+            log.warning(format_args!("t = {t}: y = {} is 100% odd", self.y));
+            return Ok(StepEnd::Warning);
         }
         Ok(StepEnd::Continue)
     }
@@ -1015,6 +1020,46 @@ fn termination_request_is_reported() {
         assert_eq!(f.step(0.1, 0.1), fmi2Error, "StepFailed: no more steps");
         assert_eq!(fmi2Terminate(f.c), fmi2OK);
     }
+}
+
+#[test]
+fn a_step_with_a_warning_completes_and_returns_fmi2_warning() {
+    let mut f = Fmu::new("warn");
+    // SAFETY: live instance.
+    unsafe {
+        // Instantiated with loggingOn = false: only errors would be reported.
+        assert_eq!(fmi2SetDebugLogging(f.c, 1, 0, null()), fmi2OK);
+        let vr = VR_TRAP;
+        assert_eq!(fmi2SetInteger(f.c, &vr, 1, &3), fmi2OK);
+        assert_eq!(fmi2EnterInitializationMode(f.c), fmi2OK);
+        assert_eq!(fmi2ExitInitializationMode(f.c), fmi2OK);
+    }
+    assert_eq!(f.set_real(VR_U, 1.0), fmi2OK);
+    f.env.take();
+    assert_eq!(f.step(0.0, 0.1), fmi2Warning);
+    let lines = f.env.take();
+    assert!(
+        lines.iter().any(|l| l.status == fmi2Warning
+            && l.category == "logStatusWarning"
+            && l.message == "t = 0: y = 0.2 is 100% odd"),
+        "{lines:?}"
+    );
+    // The step completed: time moved on, the instance steps further.
+    assert!((f.get_real(VR_Y).1 - 0.2).abs() < 1e-12);
+    let mut last = 0.0;
+    // SAFETY: live instance.
+    unsafe {
+        assert_eq!(
+            fmi2GetRealStatus(f.c, fmi2LastSuccessfulTime, &mut last),
+            fmi2OK
+        );
+        let mut b = 1;
+        assert_eq!(fmi2GetBooleanStatus(f.c, fmi2Terminated, &mut b), fmi2OK);
+        assert_eq!(b, 0);
+    }
+    assert_eq!(last, 0.1);
+    assert_eq!(f.step(0.1, 0.1), fmi2Warning);
+    assert!((f.get_real(VR_Y).1 - 0.4).abs() < 1e-12);
 }
 
 #[test]

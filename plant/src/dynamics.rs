@@ -1,0 +1,670 @@
+//! Rigid-body dynamics of the floater and the three links: kinematics, the mass matrix M(xi) and
+//! the velocity-product (Coriolis, centrifugal, Munk) terms c(xi, xi_dot), from the bodies'
+//! Jacobians (`docs/plant.md`, eqs. (P1)-(P7)).
+//!
+//! Generalized coordinates `xi = (x, z, theta, q1, q2, q3)`: the floater CG's surge and heave in
+//! the fixed earth frame (x forward, z down), its pitch (positive nose-up) and the joint angles
+//! (zero hanging straight down, positive swinging forward). Planar vectors are `Vector2`s
+//! holding `(x, z)`, as in `uvms_zmp`: component `.y` is z.
+//!
+//! Everything here is closed form: the mass matrix is `sum J^T M_b J + I_b w w^T` over the bodies
+//! and the velocity-product terms are the bodies' Lagrange terms written with their
+//! velocity-product accelerations (P6), never a numerical derivative.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector2, Vector3};
+
+use crate::params::{PlantParams, N_JOINTS};
+
+/// Generalized coordinates, velocities, forces: `(x, z, theta, q1, q2, q3)`.
+pub type Vec6 = SVector<f64, 6>;
+/// The 6 x 6 mass matrix.
+pub type Mat6 = SMatrix<f64, 6, 6>;
+/// A point's 2 x 6 position Jacobian.
+pub type Jacobian = SMatrix<f64, 2, 6>;
+
+/// Index of surge `x` in the generalized coordinates.
+pub const SURGE: usize = 0;
+/// Index of heave `z`.
+pub const HEAVE: usize = 1;
+/// Index of pitch `theta`.
+pub const PITCH: usize = 2;
+/// Index of joint 1 (joints 2, 3 follow).
+pub const JOINT: usize = 3;
+
+/// `perp(d) = (d_z, -d_x)`: the velocity of the tip of `d` turning about +y at 1 rad/s (a
+/// positive rotation moves a point below the pivot forward and a point ahead of it up).
+#[inline]
+pub fn perp(d: &Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(d.y, -d.x)
+}
+
+/// One link's constants (defaults applied).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkModel {
+    /// Length \[m\].
+    pub length: f64,
+    /// Mass \[kg\].
+    pub mass: f64,
+    /// Centre of mass from the proximal joint \[m\].
+    pub com: f64,
+    /// Inertia about the centre of mass plus added inertia \[kg m^2\].
+    pub inertia: f64,
+    /// Volume \[m^3\].
+    pub volume: f64,
+    /// Centre of buoyancy from the proximal joint \[m\].
+    pub cob: f64,
+    /// Added mass across the link (link x) \[kg\].
+    pub added_transverse: f64,
+    /// Added mass along the link (link z) \[kg\].
+    pub added_axial: f64,
+    /// Linear transverse drag \[N s/m\].
+    pub drag_linear: f64,
+    /// Quadratic transverse drag \[N s^2/m^2\].
+    pub drag_quadratic: f64,
+    /// Rotational drag \[N m s/rad\].
+    pub drag_rotational: f64,
+}
+
+/// The plant's constants, from validated [`PlantParams`], in the form the equations use.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Model {
+    /// g \[m/s^2\].
+    pub gravity: f64,
+    /// rho \[kg/m^3\].
+    pub rho: f64,
+    /// Floater mass \[kg\].
+    pub floater_mass: f64,
+    /// Floater pitch inertia, rigid plus added \[kg m^2\].
+    pub floater_inertia: f64,
+    /// Floater added mass in surge and heave, body frame \[kg\].
+    pub floater_added: [f64; 2],
+    /// Floater displacement at the design waterline \[m^3\].
+    pub displacement: f64,
+    /// Centre of buoyancy (and of the waterplane spring), body frame \[m\].
+    pub buoyancy: Vector2<f64>,
+    /// Metacentre, body frame: `(x_b, z_b - BM)` \[m\].
+    pub metacentre: Vector2<f64>,
+    /// Waterplane area \[m^2\].
+    pub waterplane_area: f64,
+    /// Linear damping, surge, heave, pitch.
+    pub linear_damping: [f64; 3],
+    /// Quadratic damping, surge, heave, pitch.
+    pub quadratic_damping: [f64; 3],
+    /// Joint 1, body frame \[m\].
+    pub mount: Vector2<f64>,
+    /// The links.
+    pub links: [LinkModel; N_JOINTS],
+    /// Payload mass \[kg\].
+    pub payload_mass: f64,
+    /// Payload inertia \[kg m^2\].
+    pub payload_inertia: f64,
+    /// Payload volume \[m^3\].
+    pub payload_volume: f64,
+    /// Thruster loop: `Some((kp, kd, max, setpoint))` when enabled.
+    pub thruster: Option<[f64; 4]>,
+}
+
+impl Model {
+    /// The constants of `p` (which should be validated).
+    pub fn new(p: &PlantParams) -> Self {
+        let f = &p.floater;
+        Model {
+            gravity: p.gravity,
+            rho: p.water_density,
+            floater_mass: f.mass,
+            floater_inertia: f.pitch_inertia() + f.added_mass.pitch,
+            floater_added: [f.added_mass.surge, f.added_mass.heave],
+            displacement: f.displacement,
+            buoyancy: Vector2::new(f.buoyancy_x, f.buoyancy_z),
+            metacentre: Vector2::new(f.buoyancy_x, f.buoyancy_z - f.metacentric_radius),
+            waterplane_area: f.waterplane_area,
+            linear_damping: [
+                f.linear_damping.surge,
+                f.linear_damping.heave,
+                f.linear_damping.pitch,
+            ],
+            quadratic_damping: [
+                f.quadratic_damping.surge,
+                f.quadratic_damping.heave,
+                f.quadratic_damping.pitch,
+            ],
+            mount: Vector2::new(p.mount.x, p.mount.z),
+            links: core::array::from_fn(|i| {
+                let l = &p.links[i];
+                LinkModel {
+                    length: l.length,
+                    mass: l.mass,
+                    com: l.com_distance(),
+                    inertia: l.com_inertia() + l.added_inertia,
+                    volume: l.volume,
+                    cob: l.cob_distance(),
+                    added_transverse: l.added_mass_transverse,
+                    added_axial: l.added_mass_axial,
+                    drag_linear: l.drag_linear,
+                    drag_quadratic: l.drag_quadratic,
+                    drag_rotational: l.drag_rotational,
+                }
+            }),
+            payload_mass: p.payload.mass,
+            payload_inertia: p.payload.inertia,
+            payload_volume: p.payload.volume,
+            thruster: p.thruster.enabled.then_some([
+                p.thruster.kp,
+                p.thruster.kd,
+                p.thruster.max_moment,
+                p.thruster.setpoint,
+            ]),
+        }
+    }
+
+    /// Total mass in air \[kg\].
+    pub fn total_mass(&self) -> f64 {
+        self.floater_mass + self.links.iter().map(|l| l.mass).sum::<f64>() + self.payload_mass
+    }
+}
+
+/// Positions of one configuration, as earth-frame offsets from the floater's CG (the controller's
+/// earth frame, `docs/conventions.md`); absolute positions add `(x, z)`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Kinematics {
+    /// `sin theta`, `cos theta`.
+    pub pitch_sin_cos: (f64, f64),
+    /// `sin psi_i` of the earth-frame link angles `psi_i = theta + q_1 + .. + q_i`.
+    pub sin: [f64; N_JOINTS],
+    /// `cos psi_i`.
+    pub cos: [f64; N_JOINTS],
+    /// Joint i (the proximal end of link i; joint 1 is the mount) \[m\].
+    pub joints: [Vector2<f64>; N_JOINTS],
+    /// Centre of mass of link i \[m\].
+    pub com: [Vector2<f64>; N_JOINTS],
+    /// Centre of buoyancy of link i \[m\].
+    pub cob: [Vector2<f64>; N_JOINTS],
+    /// The end-effector \[m\].
+    pub ee: Vector2<f64>,
+}
+
+/// `R(theta) p`: a body-frame vector in the earth frame (eq. (3), `docs/conventions.md`).
+#[inline]
+pub fn body_to_earth(sin_cos: (f64, f64), p: &Vector2<f64>) -> Vector2<f64> {
+    let (s, c) = sin_cos;
+    Vector2::new(c * p.x + s * p.y, -s * p.x + c * p.y)
+}
+
+impl Kinematics {
+    /// Forward kinematics of the generalized position `pos` (eq. (P1)).
+    pub fn new(model: &Model, pos: &Vec6) -> Self {
+        let pitch = pos[PITCH].sin_cos();
+        let mut sin = [0.0; N_JOINTS];
+        let mut cos = [0.0; N_JOINTS];
+        let mut joints = [Vector2::zeros(); N_JOINTS];
+        let mut com = [Vector2::zeros(); N_JOINTS];
+        let mut cob = [Vector2::zeros(); N_JOINTS];
+        let mut p = body_to_earth(pitch, &model.mount);
+        let mut psi = pos[PITCH];
+        for i in 0..N_JOINTS {
+            psi += pos[JOINT + i];
+            let (s, c) = psi.sin_cos();
+            sin[i] = s;
+            cos[i] = c;
+            let u = Vector2::new(s, c);
+            let link = &model.links[i];
+            joints[i] = p;
+            com[i] = p + u * link.com;
+            cob[i] = p + u * link.cob;
+            p += u * link.length;
+        }
+        Kinematics {
+            pitch_sin_cos: pitch,
+            sin,
+            cos,
+            joints,
+            com,
+            cob,
+            ee: p,
+        }
+    }
+
+    /// Link i's direction `u(psi_i) = (sin, cos)`: its axis, proximal to distal.
+    #[inline]
+    pub fn axis(&self, i: usize) -> Vector2<f64> {
+        Vector2::new(self.sin[i], self.cos[i])
+    }
+
+    /// The non-zero columns of the Jacobian of a point at offset `p` from the CG, fixed to link
+    /// `link` (`None`: to the floater), eq. (P2): `e_x`, `e_z`, `perp(p)`, then `perp(p - joint_j)`
+    /// for the joints that move it. Returns the columns and how many of them there are; the
+    /// rest are zero (a link does not move with the joints beyond it).
+    #[inline]
+    pub fn jacobian_columns(
+        &self,
+        p: &Vector2<f64>,
+        link: Option<usize>,
+    ) -> ([Vector2<f64>; 6], usize) {
+        let mut cols = [Vector2::zeros(); 6];
+        cols[SURGE] = Vector2::new(1.0, 0.0);
+        cols[HEAVE] = Vector2::new(0.0, 1.0);
+        cols[PITCH] = perp(p);
+        let mut active = JOINT;
+        if let Some(i) = link {
+            for k in 0..=i {
+                cols[JOINT + k] = perp(&(p - self.joints[k]));
+            }
+            active = JOINT + i + 1;
+        }
+        (cols, active)
+    }
+
+    /// The 2 x 6 position Jacobian of that point (eq. (P2)), as a matrix.
+    pub fn jacobian(&self, p: &Vector2<f64>, link: Option<usize>) -> Jacobian {
+        let (cols, _) = self.jacobian_columns(p, link);
+        Jacobian::from_columns(&cols)
+    }
+}
+
+/// The angular-velocity row `w` of link `link` (`None`: the floater): `psi_dot = w . xi_dot`,
+/// ones for the pitch and the joints up to the link's own.
+pub fn rotation_row(link: Option<usize>) -> Vec6 {
+    let mut w = Vec6::zeros();
+    w[PITCH] = 1.0;
+    if let Some(i) = link {
+        for k in 0..=i {
+            w[JOINT + k] = 1.0;
+        }
+    }
+    w
+}
+
+/// The equations of motion at one state: `M xi_dd + c = Q` (eq. (P7)).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Dynamics {
+    /// Mass matrix M(xi), rigid and added mass (P4).
+    pub mass: Mat6,
+    /// Velocity-product terms c(xi, xi_dot) = C(xi, xi_dot) xi_dot (P6).
+    pub bias: Vec6,
+    /// Generalized applied forces Q: weight, buoyancy, damping, thruster (P8)-(P12); the
+    /// external disturbance on the floater is added where it is used.
+    pub force: Vec6,
+    /// Pitch component of the loads on the floater alone (its buoyancy, damping and thruster)
+    /// \[N m\].
+    pub floater_force_pitch: f64,
+    /// Pitch row of the floater body's own velocity-product term (its Munk moment) \[N m\].
+    pub floater_bias_pitch: f64,
+    /// The thruster loop's moment \[N m\].
+    pub thruster_moment: f64,
+    /// The positions these were computed at.
+    pub kinematics: Kinematics,
+}
+
+/// One body as M and c see it (eqs. (P4), (P6)): its reference point (the centre of mass) moves
+/// with the Jacobian columns `cols[..active]` at velocity `v` with velocity-product acceleration
+/// `a0`; it turns with the row `w` of [`rotation_row`] (ones from `PITCH` to `active`) at rate
+/// `omega`. Its translational inertia is `m I + R A R^T`, with the added mass
+/// `A = diag(a_x, a_z)` in the body's own axes `ex`, `ez` (earth components).
+struct Body<'a> {
+    cols: &'a [Vector2<f64>; 6],
+    active: usize,
+    mass: f64,
+    added: [f64; 2],
+    axes: (Vector2<f64>, Vector2<f64>),
+    inertia: f64,
+    v: Vector2<f64>,
+    omega: f64,
+    a0: Vector2<f64>,
+}
+
+/// Adds one body's `J^T M_b J + I w w^T` to M (upper triangle; [`evaluate`] mirrors it) and its
+/// `J^T (M_b a0 + omega M_b' v) - w (v^T M_b' v) / 2` to c, summing over the non-zero columns
+/// only.
+///
+/// `ACTIVE` is `b.active` as a constant, so that the compiler unrolls the sums.
+#[inline(always)]
+fn add_body<const ACTIVE: usize>(d: &mut Dynamics, b: &Body) {
+    debug_assert_eq!(ACTIVE, b.active);
+    let (ex, ez) = b.axes;
+    let [ax, az] = b.added;
+    // M_b = m I + a_x ex ex^T + a_z ez ez^T, symmetric: (xx, xz, zz).
+    let mxx = b.mass + ax * ex.x * ex.x + az * ez.x * ez.x;
+    let mxz = ax * ex.x * ex.y + az * ez.x * ez.y;
+    let mzz = b.mass + ax * ex.y * ex.y + az * ez.y * ez.y;
+    let mul = |p: &Vector2<f64>| Vector2::new(mxx * p.x + mxz * p.y, mxz * p.x + mzz * p.y);
+    for c in 0..ACTIVE {
+        let k = mul(&b.cols[c]);
+        for r in 0..=c {
+            d.mass[(r, c)] += b.cols[r].dot(&k);
+        }
+        if c >= PITCH {
+            for r in PITCH..=c {
+                d.mass[(r, c)] += b.inertia;
+            }
+        }
+    }
+    // M_b' = dM_b/dpsi = (a_z - a_x) (ex ez^T + ez ex^T): the added mass turns with the body.
+    let da = az - ax;
+    let (vx, vz) = (b.v.dot(&ex), b.v.dot(&ez));
+    let f = mul(&b.a0) + (ex * vz + ez * vx) * (da * b.omega);
+    let munk = da * vx * vz;
+    for r in 0..ACTIVE {
+        d.bias[r] += b.cols[r].dot(&f);
+    }
+    for r in PITCH..ACTIVE {
+        d.bias[r] -= munk;
+    }
+}
+
+/// A force `f` (earth frame) at the point `p` of link `link` (`None`: of the floater): `Q += J^T f`.
+#[inline]
+fn add_point_force(
+    q: &mut Vec6,
+    kin: &Kinematics,
+    p: &Vector2<f64>,
+    link: Option<usize>,
+    f: &Vector2<f64>,
+) {
+    q[SURGE] += f.x;
+    q[HEAVE] += f.y;
+    q[PITCH] += f.dot(&perp(p));
+    if let Some(i) = link {
+        for k in 0..=i {
+            q[JOINT + k] += f.dot(&perp(&(p - kin.joints[k])));
+        }
+    }
+}
+
+/// A pure moment `m` (about +y) on link `link`: `Q += w m`.
+#[inline]
+fn add_link_moment(q: &mut Vec6, link: usize, m: f64) {
+    q[PITCH] += m;
+    for k in 0..=link {
+        q[JOINT + k] += m;
+    }
+}
+
+/// `x |x|`-type damping: `-(d_l + d_q |v|) v`.
+#[inline]
+fn damping(linear: f64, quadratic: f64, v: f64) -> f64 {
+    -(linear + quadratic * v.abs()) * v
+}
+
+/// The thruster loop's moment at pitch `theta` and rate `omega` (eq. (P12)).
+#[inline]
+pub fn thruster_moment(model: &Model, theta: f64, omega: f64) -> f64 {
+    match model.thruster {
+        Some([kp, kd, max, setpoint]) => (-kp * (theta - setpoint) - kd * omega).clamp(-max, max),
+        None => 0.0,
+    }
+}
+
+/// The floater's own hydrostatic loads (P9): the displacement's buoyancy through the metacentre
+/// and the waterplane spring on the draft change at the centre of buoyancy. Returns the vertical
+/// forces and their earth-frame points (offsets from the CG): `[(F_z, p); 2]`.
+#[inline]
+pub fn floater_hydrostatics(
+    model: &Model,
+    kin: &Kinematics,
+    heave: f64,
+) -> [(f64, Vector2<f64>); 2] {
+    let rg = model.rho * model.gravity;
+    let m = body_to_earth(kin.pitch_sin_cos, &model.metacentre);
+    let b = body_to_earth(kin.pitch_sin_cos, &model.buoyancy);
+    let draft_change = heave + b.y - model.buoyancy.y;
+    [
+        (-rg * model.displacement, m),
+        (-rg * model.waterplane_area * draft_change, b),
+    ]
+}
+
+/// M, c and Q at the state `(pos, vel)`: a function of the state alone, so one evaluation serves
+/// every input.
+pub fn evaluate(model: &Model, pos: &Vec6, vel: &Vec6) -> Dynamics {
+    let mut d = Dynamics::default();
+    evaluate_into(model, pos, vel, &mut d);
+    d
+}
+
+/// [`evaluate`] into `d` (overwritten): the integrator's stages reuse one value instead of
+/// returning a new one each time.
+pub fn evaluate_into(model: &Model, pos: &Vec6, vel: &Vec6, d: &mut Dynamics) {
+    let kin = Kinematics::new(model, pos);
+    d.mass.fill(0.0);
+    d.bias.fill(0.0);
+    d.force.fill(0.0);
+    d.kinematics = kin;
+    let g = model.gravity;
+    let rg = model.rho * g;
+    let theta_d = vel[PITCH];
+    let (s, c) = kin.pitch_sin_cos;
+    // The floater's body axes in earth components: R e_x, R e_z.
+    let (fx, fz) = (Vector2::new(c, -s), Vector2::new(s, c));
+
+    // The floater: its reference point is the CG, so a0 = 0 and J = [I 0].
+    let v0 = Vector2::new(vel[SURGE], vel[HEAVE]);
+    let (cols, active) = kin.jacobian_columns(&Vector2::zeros(), None);
+    add_body::<JOINT>(
+        d,
+        &Body {
+            cols: &cols,
+            active,
+            mass: model.floater_mass,
+            added: model.floater_added,
+            axes: (fx, fz),
+            inertia: model.floater_inertia,
+            v: v0,
+            omega: theta_d,
+            a0: Vector2::zeros(),
+        },
+    );
+    d.floater_bias_pitch = d.bias[PITCH];
+
+    // The links and the payload: velocities and velocity-product accelerations of the joints
+    // and centres of mass (P3), (P5), accumulated outwards along the chain.
+    let mount = kin.joints[0];
+    let mut v_joint = v0 + perp(&mount) * theta_d;
+    let mut a_joint = -mount * (theta_d * theta_d);
+    let mut psi_d = theta_d;
+    for i in 0..N_JOINTS {
+        psi_d += vel[JOINT + i];
+        let link = &model.links[i];
+        let u = kin.axis(i);
+        let n = perp(&u);
+        let v_com = v_joint + n * (link.com * psi_d);
+        let (cols, active) = kin.jacobian_columns(&kin.com[i], Some(i));
+        // Link frame: x across the link (n = R(psi) e_x), z along it (u = R(psi) e_z).
+        let body = Body {
+            cols: &cols,
+            active,
+            mass: link.mass,
+            added: [link.added_transverse, link.added_axial],
+            axes: (n, u),
+            inertia: link.inertia,
+            v: v_com,
+            omega: psi_d,
+            a0: a_joint - u * (link.com * psi_d * psi_d),
+        };
+        match i {
+            0 => add_body::<{ JOINT + 1 }>(d, &body),
+            1 => add_body::<{ JOINT + 2 }>(d, &body),
+            _ => add_body::<{ JOINT + 3 }>(d, &body),
+        }
+        // Weight at the centre of mass, buoyancy at the centre of buoyancy (P10).
+        add_point_force(
+            &mut d.force,
+            &kin,
+            &kin.com[i],
+            Some(i),
+            &Vector2::new(0.0, link.mass * g),
+        );
+        add_point_force(
+            &mut d.force,
+            &kin,
+            &kin.cob[i],
+            Some(i),
+            &Vector2::new(0.0, -rg * link.volume),
+        );
+        // Drag across the link at its centre of mass, and against its rotation (P11).
+        if link.drag_linear != 0.0 || link.drag_quadratic != 0.0 {
+            let f = n * damping(link.drag_linear, link.drag_quadratic, v_com.dot(&n));
+            add_point_force(&mut d.force, &kin, &kin.com[i], Some(i), &f);
+        }
+        if link.drag_rotational != 0.0 {
+            add_link_moment(&mut d.force, i, -link.drag_rotational * psi_d);
+        }
+        v_joint += n * (link.length * psi_d);
+        a_joint -= u * (link.length * psi_d * psi_d);
+    }
+    // The payload: a point mass at the EE, turning with the last link.
+    let last = N_JOINTS - 1;
+    if model.payload_mass > 0.0 || model.payload_inertia > 0.0 {
+        let u = kin.axis(last);
+        let (cols, active) = kin.jacobian_columns(&kin.ee, Some(last));
+        add_body::<{ JOINT + 3 }>(
+            d,
+            &Body {
+                cols: &cols,
+                active,
+                mass: model.payload_mass,
+                added: [0.0, 0.0],
+                axes: (perp(&u), u),
+                inertia: model.payload_inertia,
+                v: v_joint,
+                omega: psi_d,
+                a0: a_joint,
+            },
+        );
+    }
+    let payload_fz = model.payload_mass * g - rg * model.payload_volume;
+    if payload_fz != 0.0 {
+        add_point_force(
+            &mut d.force,
+            &kin,
+            &kin.ee,
+            Some(last),
+            &Vector2::new(0.0, payload_fz),
+        );
+    }
+
+    // The floater's own loads: weight at the CG, hydrostatics (P9), damping in the body frame
+    // (P11) and thruster (P12).
+    let before = d.force[PITCH];
+    d.force[HEAVE] += model.floater_mass * g;
+    for (fz_load, p) in floater_hydrostatics(model, &kin, pos[HEAVE]) {
+        add_point_force(&mut d.force, &kin, &p, None, &Vector2::new(0.0, fz_load));
+    }
+    let (u_b, w_b) = (v0.dot(&fx), v0.dot(&fz));
+    let [ls, lh, lp] = model.linear_damping;
+    let [qs, qh, qp] = model.quadratic_damping;
+    let f_damp = fx * damping(ls, qs, u_b) + fz * damping(lh, qh, w_b);
+    d.force[SURGE] += f_damp.x;
+    d.force[HEAVE] += f_damp.y;
+    d.thruster_moment = thruster_moment(model, pos[PITCH], theta_d);
+    d.force[PITCH] += damping(lp, qp, theta_d) + d.thruster_moment;
+    d.floater_force_pitch = d.force[PITCH] - before;
+    d.mass.fill_lower_triangle_with_upper_triangle();
+}
+
+impl Dynamics {
+    /// The floater's accelerations `(x_dd, z_dd, theta_dd)` for the prescribed joint
+    /// accelerations `qdd` and the disturbance `(F_x, F_z, M_y)` on the floater's CG (earth
+    /// frame), eq. (P14): `M_ff a = Q_f + F_dist - c_f - M_fq qdd`. `None` if M_ff is not
+    /// positive definite.
+    pub fn floater_acceleration(
+        &self,
+        qdd: &Vector3<f64>,
+        disturbance: &[f64; 3],
+    ) -> Option<Vector3<f64>> {
+        let mff: Matrix3<f64> = self.mass.fixed_view::<3, 3>(0, 0).into_owned();
+        let mfq = self.mass.fixed_view::<3, 3>(0, JOINT);
+        let rhs = self.force.fixed_rows::<3>(0) + Vector3::from(*disturbance)
+            - self.bias.fixed_rows::<3>(0)
+            - mfq * qdd;
+        mff.cholesky().map(|ch| ch.solve(&rhs))
+    }
+
+    /// The torques the servos apply, joint rows of `M xi_dd + c - Q` (eq. (P15)) \[N m\].
+    pub fn joint_torques(&self, acc: &Vec6) -> Vector3<f64> {
+        let lhs = self.mass * acc + self.bias - self.force;
+        lhs.fixed_rows::<3>(JOINT).into_owned()
+    }
+
+    /// The pitch moment of the arm on the floater about the floater's CG (eq. (P16)): the
+    /// floater's own pitch equation, `I theta_dd + c_f,theta - Q_f,theta - M_dist` \[N m\].
+    pub fn manipulator_pitch_moment(
+        &self,
+        model: &Model,
+        theta_dd: f64,
+        disturbance_moment: f64,
+    ) -> f64 {
+        model.floater_inertia * theta_dd + self.floater_bias_pitch
+            - self.floater_force_pitch
+            - disturbance_moment
+    }
+}
+
+/// Kinetic energy `T = 1/2 xi_dot^T M xi_dot` (rigid bodies and the fluid's added mass) \[J\].
+pub fn kinetic_energy(model: &Model, pos: &Vec6, vel: &Vec6) -> f64 {
+    let d = evaluate(model, pos, &Vec6::zeros());
+    0.5 * vel.dot(&(d.mass * vel))
+}
+
+/// Potential energy of weight and hydrostatics (eq. (P8)), zero with everything at the origin
+/// of the earth frame's depth \[J\].
+pub fn potential_energy(model: &Model, pos: &Vec6) -> f64 {
+    let kin = Kinematics::new(model, pos);
+    let g = model.gravity;
+    let rg = model.rho * g;
+    let z = pos[HEAVE];
+    let m = body_to_earth(kin.pitch_sin_cos, &model.metacentre);
+    let b = body_to_earth(kin.pitch_sin_cos, &model.buoyancy);
+    let draft_change = z + b.y - model.buoyancy.y;
+    let mut u = -model.floater_mass * g * z
+        + rg * model.displacement * (z + m.y)
+        + 0.5 * rg * model.waterplane_area * draft_change * draft_change;
+    for (i, link) in model.links.iter().enumerate() {
+        u += -link.mass * g * (z + kin.com[i].y) + rg * link.volume * (z + kin.cob[i].y);
+    }
+    u += (-model.payload_mass * g + rg * model.payload_volume) * (z + kin.ee.y);
+    u
+}
+
+/// The whole system's centre of mass, absolute earth frame \[m\].
+pub fn system_com(model: &Model, pos: &Vec6) -> Vector2<f64> {
+    let kin = Kinematics::new(model, pos);
+    let mut moment = Vector2::zeros();
+    for (i, link) in model.links.iter().enumerate() {
+        moment += kin.com[i] * link.mass;
+    }
+    moment += kin.ee * model.payload_mass;
+    Vector2::new(pos[SURGE], pos[HEAVE]) + moment / model.total_mass()
+}
+
+/// The quasi-static ZMP of eq. (11) at rest: the x of the whole system's centre of mass, from
+/// the floater's CG in the earth frame, floater included in the denominator (as `uvms_zmp`
+/// computes it, `docs/conventions.md`) \[m\].
+pub fn quasi_static_zmp(model: &Model, q: &[f64; N_JOINTS], pitch: f64) -> f64 {
+    let pos = Vec6::from([0.0, 0.0, pitch, q[0], q[1], q[2]]);
+    system_com(model, &pos).x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn zero_angles_hang_straight_down() {
+        let model = Model::new(&PlantParams::default());
+        let kin = Kinematics::new(&model, &Vec6::zeros());
+        assert_relative_eq!(kin.ee.x, 0.0);
+        assert_relative_eq!(kin.ee.y, 0.1 + 0.68, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn positive_pitch_lifts_the_bow() {
+        let model = Model::new(&PlantParams::default());
+        let bow = body_to_earth((0.2f64).sin_cos(), &Vector2::new(0.5, 0.0));
+        assert!(bow.y < 0.0);
+        // The Jacobian's pitch column: the bow moves up (negative z) for positive pitch rate.
+        let kin = Kinematics::new(&model, &Vec6::zeros());
+        let j = kin.jacobian(&Vector2::new(0.5, 0.0), None);
+        assert!(j[(1, PITCH)] < 0.0);
+    }
+}
