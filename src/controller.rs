@@ -162,7 +162,34 @@ fn check_step(name: &'static str, value: f64) -> Result<(), StepError> {
 
 impl<const N: usize> Inputs<N> {
     /// The first non-finite input, if any.
+    #[inline]
     pub fn check(&self) -> Result<(), NonFiniteInput> {
+        if self.sum().is_finite() {
+            return Ok(());
+        }
+        self.first_non_finite()
+    }
+
+    /// The sum of the inputs, for one test of the common case: a NaN or an infinity makes it
+    /// non-finite, so a finite sum means finite inputs (a sum that overflows only takes the
+    /// slow path, which tests them one by one, in order).
+    #[inline]
+    fn sum(&self) -> f64 {
+        let mut sum = self.pitch_meas
+            + self.pitch_rate_meas
+            + self.ee_ref[0]
+            + self.ee_ref[1]
+            + self.delta_x_ref
+            + self.pitch_ref;
+        for q in &self.q_meas {
+            sum += q;
+        }
+        sum
+    }
+
+    /// [`Inputs::check`] one input after the other (out of line: the rare case).
+    #[inline(never)]
+    fn first_non_finite(&self) -> Result<(), NonFiniteInput> {
         let bad = |name: InputName, value: f64| {
             if value.is_finite() {
                 Ok(())
@@ -285,6 +312,15 @@ impl<const N: usize> Kinematics<N> {
             d_moment_z,
         }
     }
+
+    /// [`Kinematics::of`] in place (the same numbers), without building and copying a new one.
+    fn update(&mut self, chain: &Chain<N>, q: &[f64; N]) {
+        chain.forward_into(&SVector::from(*q), &mut self.pose);
+        let (moment, d_moment_x, d_moment_z) = chain.mass_moment(&self.pose);
+        self.moment = moment;
+        self.d_moment_x = d_moment_x;
+        self.d_moment_z = d_moment_z;
+    }
 }
 
 impl<const N: usize> Poses<N> {
@@ -305,19 +341,25 @@ impl<const N: usize> Poses<N> {
     /// The commanded configuration moved to `q_next`.
     fn advance(&mut self, chain: &Chain<N>, q_next: &[f64; N]) {
         let k = 1 - self.cmd;
-        self.slots[k] = Kinematics::of(chain, q_next);
+        self.slots[k].update(chain, q_next);
         self.keys[k] = *q_next;
         self.cmd = k;
     }
 
-    /// The kinematics of `q` (the measured joints), a kept one when `q` is exactly one.
-    fn of(&self, chain: &Chain<N>, q: &[f64; N]) -> Kinematics<N> {
+    /// The kinematics of `q` (the measured joints): a kept one when `q` is exactly one (borrowed,
+    /// not copied), else evaluated into `scratch`.
+    fn of<'a>(
+        &'a self,
+        chain: &Chain<N>,
+        q: &[f64; N],
+        scratch: &'a mut Option<Kinematics<N>>,
+    ) -> &'a Kinematics<N> {
         for k in 0..2 {
             if self.keys[k] == *q {
-                return self.slots[k];
+                return &self.slots[k];
             }
         }
-        Kinematics::of(chain, q)
+        scratch.insert(Kinematics::of(chain, q))
     }
 }
 
@@ -449,8 +491,13 @@ pub struct Controller<const N: usize> {
     /// The joint accelerations the self-motion's approach brakes with.
     braking_accel: SVector<f64, N>,
     total_mass: f64,
+    /// `1 / total_mass`, kept so that a step divides by it not at all.
+    inv_total_mass: f64,
     /// The arm's reach from joint 1, `(inner, outer)` \[m\].
     reach: (f64, f64),
+    /// What [`Controller::reachable`] compares squared distances with: `inner^2 (1 - 1e-12)` and
+    /// `outer^2 (1 + 1e-12)` \[m^2\], worked out once.
+    reach_squared: (f64, f64),
     source: TrajectorySource,
     frame: Frame,
     trajectory: OutAndBack<2>,
@@ -478,6 +525,8 @@ impl<const N: usize> Controller<N> {
         let w_limit: [f64; N] = core::array::from_fn(|i| c.w_limit[i]);
         let qdd_max = SVector::from_fn(|i, _| config.links[i].qdd_max);
         let t = &config.trajectory;
+        let total_mass = config.floater.mass + chain.arm_mass();
+        let reach = config.reach();
         Ok(Controller {
             chain,
             bounds: JointBounds {
@@ -497,8 +546,13 @@ impl<const N: usize> Controller<N> {
             task_accel: c.task_accel,
             internal_step: c.internal_step,
             braking_accel: qdd_max * c.braking_share,
-            total_mass: config.floater.mass + chain.arm_mass(),
-            reach: config.reach(),
+            total_mass,
+            inv_total_mass: 1.0 / total_mass,
+            reach,
+            reach_squared: (
+                reach.0 * reach.0 * (1.0 - 1e-12),
+                reach.1 * reach.1 * (1.0 + 1e-12),
+            ),
             source: t.source,
             frame: t.frame,
             trajectory: OutAndBack::new(
@@ -555,7 +609,10 @@ impl<const N: usize> Controller<N> {
         self.poses = Poses::at(&self.chain, &self.state.q_cmd);
         self.last_reference = (f64::NAN, Vector2::zeros());
         self.pitch.set_integral(0.0);
-        let x_zmp_meas = self.x_zmp_of(&self.poses.of(&self.chain, &inputs.q_meas), inputs);
+        let x_zmp_meas = self.x_zmp_of(
+            self.poses.of(&self.chain, &inputs.q_meas, &mut None),
+            inputs,
+        );
         self.pitch.initialize_offset(x_zmp_meas, inputs.pitch_meas);
         self.state.pitch_offset = self.pitch.offset();
         self.state.external_ref = inputs.ee_ref;
@@ -585,10 +642,17 @@ impl<const N: usize> Controller<N> {
         h: f64,
         inputs: &Inputs<N>,
     ) -> Result<&Outputs<N>, StepError> {
-        check_time("t", t)?;
-        check_step("h", h)?;
-        let n = ((h / self.internal_step) - 1e-9).ceil().max(1.0);
-        if !(n <= MAX_SUBSTEPS as f64) {
+        // The common case in one test (see Inputs::sum); the checks in order only if it fails.
+        let plain = h > 0.0 && (t + h + inputs.sum()).is_finite();
+        if !plain {
+            check_time("t", t)?;
+            check_step("h", h)?;
+        }
+        let n = (h / self.internal_step) - 1e-9;
+        // One sub-step, the usual case, without a call of libm's ceil.
+        let n = if n <= 1.0 { 1.0 } else { n.ceil().max(1.0) };
+        let within = n <= MAX_SUBSTEPS as f64; // false for a NaN too
+        if !within {
             return Err(StepError::TooManySubsteps {
                 h,
                 internal_step: self.internal_step,
@@ -596,9 +660,11 @@ impl<const N: usize> Controller<N> {
                 max: MAX_SUBSTEPS,
             });
         }
-        if let Err(e) = inputs.check() {
-            self.state.outputs.status |= Flags::INPUT_REFUSED;
-            return Err(e.into());
+        if !plain {
+            if let Err(e) = inputs.check() {
+                self.state.outputs.status |= Flags::INPUT_REFUSED;
+                return Err(e.into());
+            }
         }
         if self.source == TrajectorySource::External {
             // Velocity feed-forward: backward difference of the reference over the last step.
@@ -679,9 +745,12 @@ impl<const N: usize> Controller<N> {
         dt: f64,
         inputs: &Inputs<N>,
     ) -> Result<StepResult<N>, StepError> {
-        check_time("t", t)?;
-        check_step("dt", dt)?;
-        inputs.check()?;
+        // The common case in one test (see Inputs::sum); the checks in order only if it fails.
+        if !(dt > 0.0 && (t + dt + inputs.sum()).is_finite()) {
+            check_time("t", t)?;
+            check_step("dt", dt)?;
+            inputs.check()?;
+        }
         Ok(self.step_unchecked(t, dt, inputs))
     }
 
@@ -713,7 +782,7 @@ impl<const N: usize> Controller<N> {
         // The quasi-static ZMP of eq. (11) in the earth frame (measured pitch), its gradient
         // and its rate of change with the pitch.
         let (moment, dx, dz) = (kin.moment, kin.d_moment_x, kin.d_moment_z);
-        let inv_mass = 1.0 / self.total_mass;
+        let inv_mass = self.inv_total_mass;
         let x_zmp = (c * moment.x + s * moment.y) * inv_mass;
         let dxzmp = (dx * c + dz * s) * inv_mass;
         let dxzmp_dpitch = (c * moment.y - s * moment.x) * inv_mass;
@@ -822,8 +891,8 @@ impl<const N: usize> Controller<N> {
             }
         };
         let d2 = (body - self.chain.mount).norm_squared();
-        let (inner, outer) = self.reach;
-        d2 <= outer * outer * (1.0 + 1e-12) && d2 >= inner * inner * (1.0 - 1e-12)
+        let (inner2, outer2) = self.reach_squared;
+        d2 <= outer2 && d2 >= inner2
     }
 
     /// Task feedback `K e`, its speed capped at `sqrt(2 a |e|)` (the speed from which the task
@@ -857,8 +926,9 @@ impl<const N: usize> Controller<N> {
         let pose = &kin.pose;
         let pitch = inputs.pitch_meas;
         let x_zmp = self.x_zmp_of(kin, inputs);
-        let measured = self.poses.of(&self.chain, &inputs.q_meas);
-        let x_zmp_meas = self.x_zmp_of(&measured, inputs);
+        let mut scratch = None;
+        let measured = self.poses.of(&self.chain, &inputs.q_meas, &mut scratch);
+        let x_zmp_meas = self.x_zmp_of(measured, inputs);
         let ee_body = measured.pose.ee;
         let (ee, ee_des, ee_error) = match (self.mode, self.frame) {
             (Mode::PitchControl, _) => {

@@ -110,38 +110,43 @@ impl<const N: usize> Chain<N> {
     }
 
     /// Positions of every joint, link centre of mass and the EE in the body frame (eq. (2)).
+    #[inline]
     pub fn forward(&self, q: &SVector<f64, N>) -> Pose<N> {
-        let mut phi = [0.0; N];
-        let mut sin = [0.0; N];
-        let mut cos = [0.0; N];
-        let mut joints = [Vector2::zeros(); N];
-        let mut coms = [Vector2::zeros(); N];
+        let mut pose = Pose {
+            phi: [0.0; N],
+            sin: [0.0; N],
+            cos: [0.0; N],
+            joints: [Vector2::zeros(); N],
+            coms: [Vector2::zeros(); N],
+            ee: Vector2::zeros(),
+        };
+        self.forward_into(q, &mut pose);
+        pose
+    }
+
+    /// [`Chain::forward`] written into `pose`, for a caller that keeps poses (the controller's
+    /// step): no copy of the finished pose.
+    pub fn forward_into(&self, q: &SVector<f64, N>, pose: &mut Pose<N>) {
         let mut p = self.mount;
         let mut acc = 0.0;
         for i in 0..N {
             acc += q[i];
             let (s, c) = sin_cos(acc);
-            phi[i] = acc;
-            sin[i] = s;
-            cos[i] = c;
-            joints[i] = p;
+            pose.phi[i] = acc;
+            pose.sin[i] = s;
+            pose.cos[i] = c;
+            pose.joints[i] = p;
             let u = Vector2::new(s, c);
-            coms[i] = p + u * self.links[i].com;
+            pose.coms[i] = p + u * self.links[i].com;
             p += u * self.links[i].length;
         }
-        Pose {
-            phi,
-            sin,
-            cos,
-            joints,
-            coms,
-            ee: p,
-        }
+        pose.ee = p;
     }
 
     /// Position Jacobian of the EE in the body frame, eq. (7) reduced to the x-z plane (2 x N).
     ///
     /// Column j: `d p_ee / d q_j = sum_{i >= j} l_i (cos phi_i, -sin phi_i)`.
+    #[inline]
     pub fn ee_jacobian(&self, pose: &Pose<N>) -> SMatrix<f64, 2, N> {
         let mut jac = SMatrix::<f64, 2, N>::zeros();
         let mut sx = 0.0;
@@ -169,6 +174,7 @@ impl<const N: usize> Chain<N> {
     ///
     /// Returns `(sum m_i p_gi, d(sum m_i x_gi)/dq, d(sum m_i z_gi)/dq)`, floater excluded (its CG
     /// is the origin). Used for the quasi-static ZMP and its gradient.
+    #[inline]
     pub fn mass_moment(&self, pose: &Pose<N>) -> (Vector2<f64>, SVector<f64, N>, SVector<f64, N>) {
         // Mass carried outboard of the distal end of link i: links i+1.. plus payload.
         let mut moment = Vector2::zeros();

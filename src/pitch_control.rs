@@ -161,8 +161,10 @@ mod tests {
         let target = c.update(-20f64.to_radians(), -20f64.to_radians(), 0.0, -0.01, 0.001);
         assert!((target + 0.010).abs() < 2e-3, "{target}");
         // Given explicitly, it wins.
-        let mut p = PitchControlConfig::default();
-        p.delta_x0 = Some(0.02);
+        let p = PitchControlConfig {
+            delta_x0: Some(0.02),
+            ..PitchControlConfig::default()
+        };
         let mut c = PitchController::new(p);
         c.initialize_offset(-0.110, 0.0);
         assert_eq!(c.offset(), 0.02);

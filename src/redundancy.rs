@@ -112,7 +112,8 @@ fn smallest_singular_value_of_gram<const M: usize>(a: &SMatrix<f64, M, M>) -> f6
         }
         _ => jacobi_smallest_eigenvalue(*a),
     };
-    lambda_min.max(0.0).sqrt()
+    // Plain comparison rather than f64::max (which tests for NaN): a NaN gives 0 either way.
+    (if lambda_min > 0.0 { lambda_min } else { 0.0 }).sqrt()
 }
 
 /// Smallest eigenvalue of a small symmetric matrix by cyclic Jacobi sweeps (at most 10).
@@ -200,12 +201,12 @@ fn damped_pseudo_inverse_with_gram<const M: usize, const N: usize>(
 fn symmetric_inverse<const M: usize>(a: &SMatrix<f64, M, M>) -> Option<SMatrix<f64, M, M>> {
     if M == 2 {
         let det = a[(0, 0)] * a[(1, 1)] - a[(0, 1)] * a[(1, 0)];
-        // NaN-safe: a NaN determinant fails the test.
-        let usable = det > 0.0 && det.is_finite();
-        if !usable {
+        let inv_det = 1.0 / det;
+        // Usable: positive and finite (a NaN fails, an infinite one gives 1/det = 0). Tested on
+        // 1/det rather than with is_finite, which compiles to a long integer test here.
+        if !(det > 0.0 && inv_det > 0.0) {
             return None;
         }
-        let inv_det = 1.0 / det;
         let mut inv = SMatrix::<f64, M, M>::zeros();
         inv[(0, 0)] = a[(1, 1)] * inv_det;
         inv[(1, 1)] = a[(0, 0)] * inv_det;
@@ -300,35 +301,40 @@ pub struct Approach<const N: usize> {
 impl<const N: usize> Approach<N> {
     /// The scale in [0, 1] of the null-space step `goal` that keeps the closing rate within
     /// `v(e)`, given the joints' other motion `other`.
+    ///
+    /// With `S = |g . goal|` the closing rate of the whole step, the deceleration along it is
+    /// `A = S r`, `r = min_i accel_i / |goal_i|` (the first joint to reach its share of
+    /// `qdd_max`), and the gradient step's rate is `lambda = S / |e|`, so `c = A / lambda = r |e|`
+    /// and `2 A |e| = 2 r S |e|`: one division per joint (independent ones) and one for the scale.
+    #[inline]
     fn scale(&self, other: &SVector<f64, N>, goal: &SVector<f64, N>) -> f64 {
         let e = self.error;
         let s_goal = self.gradient.dot(goal);
-        // Only an approach is braked: a step that moves away from the target, or none, is kept.
-        if !(s_goal * e < 0.0) {
+        // Only an approach is braked: a step that moves away from the target, or none (or a
+        // NaN), is kept.
+        let approaching = s_goal * e < 0.0;
+        if !approaching {
             return 1.0;
         }
-        // Joint rate per unit of closing rate along the step, and the closing deceleration that
-        // the acceleration limits allow along it.
-        let inv = 1.0 / s_goal.abs();
-        let mut a_e = f64::INFINITY;
+        // Joints that do not move (accel_i / 0 = infinity) do not limit it.
+        let mut r = f64::INFINITY;
         for i in 0..N {
-            let d = goal[i].abs() * inv;
-            if d > 0.0 {
-                let a = self.accel[i] / d;
-                if a < a_e {
-                    a_e = a;
-                }
+            let ri = self.accel[i] / goal[i].abs();
+            if ri < r {
+                r = ri;
             }
         }
-        let a = a_e;
-        let lambda = s_goal.abs() / e.abs();
-        let c = a / lambda;
-        let two_a_e = 2.0 * a * e.abs();
-        // sqrt(2 A |e| + c^2) - c without cancellation.
-        let cap = two_a_e / ((two_a_e + c * c).sqrt() + c);
-        let sigma = e.signum();
+        let (abs_e, abs_s) = (e.abs(), s_goal.abs());
+        let c = r * abs_e;
+        let two_a_e = 2.0 * r * abs_s * abs_e;
+        // v(e) = sqrt(2 A |e| + c^2) - c = 2 A |e| / root, root = sqrt(2 A |e| + c^2) + c,
+        // without cancellation.
+        let root = (two_a_e + c * c).sqrt() + c;
+        // e is neither 0 nor NaN here (s_goal e < 0).
+        let sigma = if e > 0.0 { 1.0 } else { -1.0 };
         let s_other = self.gradient.dot(other) + self.drift;
-        let alpha = (cap + sigma * s_other) / (-sigma * s_goal);
+        // (v(e) + sigma s_other) / (-sigma s_goal), where -sigma s_goal = S.
+        let alpha = (two_a_e + sigma * s_other * root) / (root * abs_s);
         if alpha >= 1.0 {
             1.0
         } else if alpha > 0.0 {
@@ -368,19 +374,10 @@ pub fn resolve<const M: usize, const N: usize>(
     damping: &Damping,
 ) -> Resolution<N> {
     let rb = RateBounds::new(&joints.q, joints.dt, Some(&joints.qd_prev), bounds);
-    let gram = jac * jac.transpose();
-    let sigma_min = smallest_singular_value_of_gram(&gram);
-    let problem = Problem {
-        jac,
-        v,
-        null_term,
-        null_prev: &joints.null_prev,
-        damping,
-        gram,
-        sigma_min,
-    };
+    let problem = Problem::new(jac, v, null_term, &joints.null_prev, damping);
+    let sigma_min = problem.sigma_min;
     let mut flags = Flags::default();
-    if damping.lambda_squared(sigma_min) > 0.0 {
+    if problem.lambda_squared > 0.0 {
         flags.set(Flags::DAMPING_ACTIVE);
     }
     match problem.saturate(&rb) {
@@ -396,59 +393,7 @@ pub fn resolve<const M: usize, const N: usize>(
         }
         Err(fail) => flags.0 |= fail.flags.0,
     }
-
-    // The task is slowed. The target: the same problem within the speed and position bounds
-    // only, or, if the task does not fit those either, the last solution scaled down until it
-    // does (from zero, which always fits them).
-    flags.set(Flags::TASK_INFEASIBLE);
-    let rb_sp = RateBounds::new(&joints.q, joints.dt, None, bounds);
-    let target = match problem.saturate(&rb_sp) {
-        Ok(sol) => sol.qd,
-        Err(fail) => {
-            let (s, _) = largest_fitting_scale(&SVector::zeros(), &fail.start, &rb_sp)
-                .unwrap_or((0.0, None));
-            let mut t = fail.start * s;
-            for i in 0..N {
-                t[i] = clamp_plain(t[i], rb_sp.lo[i], rb_sp.hi[i]);
-            }
-            t
-        }
-    };
-    // From the previous rates (clamped into the bounds, which they fit by construction) towards
-    // the target, as far as fits.
-    let anchor =
-        SVector::<f64, N>::from_fn(|i, _| clamp_plain(joints.qd_prev[i], rb.lo[i], rb.hi[i]));
-    let dir = target - anchor;
-    let (s, binding) = largest_fitting_scale(&anchor, &dir, &rb).unwrap_or((0.0, None));
-    if let Some(i) = binding {
-        flags.set(rb.flag(i, dir[i] > 0.0));
-    }
-    let mut qd = anchor + dir * s;
-    for i in 0..N {
-        qd[i] = clamp_plain(qd[i], rb.lo[i], rb.hi[i]);
-    }
-    let achieved = jac * qd;
-    let task_scale = if v.norm_squared() > 0.0 {
-        (achieved.dot(v) / v.norm_squared()).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    // The self-motion continues from the null-space part of what was commanded.
-    let null = match null_term {
-        Some(_) => {
-            let pinv =
-                damped_pseudo_inverse_with_gram(jac, &gram, damping.lambda_squared(sigma_min));
-            qd - pinv * achieved
-        }
-        None => SVector::zeros(),
-    };
-    Resolution {
-        qd,
-        sigma_min,
-        task_scale,
-        null,
-        flags,
-    }
+    problem.slowed(&rb, joints, bounds, flags)
 }
 
 /// One resolution problem: the task, the null-space term, and what is computed once per step.
@@ -458,9 +403,52 @@ struct Problem<'a, const M: usize, const N: usize> {
     null_term: Option<&'a NullSpaceTerm<N>>,
     null_prev: &'a SVector<f64, N>,
     damping: &'a Damping,
-    /// `J J^T` of the full Jacobian.
-    gram: SMatrix<f64, M, M>,
+    /// Smallest singular value of the full Jacobian, and the damping it calls for.
     sigma_min: f64,
+    lambda_squared: f64,
+    /// The damped pseudo-inverse of the full Jacobian (the task's and, at the end of a slowed
+    /// step, the achieved motion's).
+    pinv: SMatrix<f64, N, M>,
+    /// The first pass, every joint free: it does not depend on the bounds, so the two calls of
+    /// [`Problem::saturate`] of a slowed step share it.
+    free: Pass<N>,
+}
+
+/// One pass of [`Problem::saturate`] with a set of free joints: the rates
+/// `qd(b) = start + b dir` and their null-space part `base + b dir`.
+struct Pass<const N: usize> {
+    base: SVector<f64, N>,
+    start: SVector<f64, N>,
+    dir: SVector<f64, N>,
+}
+
+impl<const N: usize> Pass<N> {
+    /// From the task rates `task` and the null-space projector of the free joints, `project`:
+    /// from the previous self-motion (projected) towards the gradient step (projected, shaped).
+    #[inline(always)]
+    fn new(
+        task: &SVector<f64, N>,
+        null_term: Option<&NullSpaceTerm<N>>,
+        null_prev: &SVector<f64, N>,
+        project: impl Fn(&SVector<f64, N>) -> SVector<f64, N>,
+    ) -> Self {
+        let (base, goal) = match null_term {
+            Some(term) => {
+                let base = project(null_prev);
+                let mut goal = project(&term.gamma);
+                if let Some(approach) = &term.approach {
+                    goal *= approach.scale(task, &goal);
+                }
+                (base, goal)
+            }
+            None => (SVector::zeros(), SVector::zeros()),
+        };
+        Pass {
+            base,
+            start: task + base,
+            dir: goal - base,
+        }
+    }
 }
 
 /// A solution of [`Problem::saturate`].
@@ -477,75 +465,58 @@ struct Failed<const N: usize> {
     flags: Flags,
 }
 
-impl<const M: usize, const N: usize> Problem<'_, M, N> {
+impl<'a, const M: usize, const N: usize> Problem<'a, M, N> {
+    /// The Gram matrix, its smallest singular value, the damping, the pseudo-inverse and the
+    /// all-free pass, once per step.
+    #[inline(always)]
+    fn new(
+        jac: &'a SMatrix<f64, M, N>,
+        v: &'a SVector<f64, M>,
+        null_term: Option<&'a NullSpaceTerm<N>>,
+        null_prev: &'a SVector<f64, N>,
+        damping: &'a Damping,
+    ) -> Self {
+        let gram = jac * jac.transpose();
+        let sigma_min = smallest_singular_value_of_gram(&gram);
+        let lambda_squared = damping.lambda_squared(sigma_min);
+        let pinv = damped_pseudo_inverse_with_gram(jac, &gram, lambda_squared);
+        // P = I - J# J applied to a vector without forming it.
+        let free = Pass::new(&(pinv * v), null_term, null_prev, |x| x - pinv * (jac * x));
+        Problem {
+            jac,
+            v,
+            null_term,
+            null_prev,
+            damping,
+            sigma_min,
+            lambda_squared,
+            pinv,
+            free,
+        }
+    }
+
     /// Steps 1 and 2 of [`resolve`] within the bounds `rb`.
+    #[inline(always)]
     fn saturate(&self, rb: &RateBounds<N>) -> Result<Solved<N>, Failed<N>> {
-        let jac = self.jac;
-        let mut held = Held::none();
+        // The common case inline: every joint free, and the first pass fits.
+        match fit(&self.free, rb, Flags::default()) {
+            Some(sol) => Ok(sol),
+            None => self.saturate_held(rb),
+        }
+    }
+
+    /// [`Problem::saturate`] once the all-free pass does not fit: joints held one by one.
+    #[inline(never)]
+    fn saturate_held(&self, rb: &RateBounds<N>) -> Result<Solved<N>, Failed<N>> {
         let mut flags = Flags::default();
+        let mut held = Held::none();
+        let mut n_free = N;
+        let mut pass: Pass<N>;
+        let mut current = &self.free;
         // Each pass returns or holds one more joint, and the loop ends once M joints are free:
-        // at most N - M + 1 passes.
+        // at most N - M + 1 passes (the first one, all free, already failed).
         loop {
-            let all_free = held.free.iter().all(|f| *f);
-            // The free joints' Jacobian J W and mask W (only built once a joint is held).
-            let mut jw = *jac;
-            let mut w = SVector::<f64, N>::repeat(1.0);
-            let mut n_free = N;
-            if !all_free {
-                for i in 0..N {
-                    if !held.free[i] {
-                        w[i] = 0.0;
-                        n_free -= 1;
-                        jw.column_mut(i).fill(0.0);
-                    }
-                }
-            }
-            let (gram, sigma_w) = if all_free {
-                (self.gram, self.sigma_min)
-            } else {
-                let gram = jw * jw.transpose();
-                (gram, smallest_singular_value_of_gram(&gram))
-            };
-            let pinv =
-                damped_pseudo_inverse_with_gram(&jw, &gram, self.damping.lambda_squared(sigma_w));
-            let task = if all_free {
-                pinv * self.v
-            } else {
-                held.qd + pinv * (self.v - jac * held.qd)
-            };
-            // The null-space projector of the free joints, P = W - (J W)# (J W), applied to a
-            // vector without forming it.
-            let project = |x: &SVector<f64, N>| {
-                if all_free {
-                    x - pinv * (jac * x)
-                } else {
-                    let xw = x.component_mul(&w);
-                    xw - pinv * (jw * xw)
-                }
-            };
-            let (base, goal) = match self.null_term {
-                Some(term) => {
-                    let base = project(self.null_prev);
-                    let mut goal = project(&term.gamma);
-                    if let Some(approach) = &term.approach {
-                        goal *= approach.scale(&task, &goal);
-                    }
-                    (base, goal)
-                }
-                None => (SVector::zeros(), SVector::zeros()),
-            };
-            let start = task + base;
-            let dir = goal - base;
-            if let Some((b, binding)) = largest_fitting_scale(&start, &dir, rb) {
-                if let Some(i) = binding {
-                    flags.set(rb.flag(i, dir[i] > 0.0));
-                }
-                return Ok(Solved {
-                    qd: start + dir * b,
-                    null: base + dir * b,
-                    flags,
-                });
-            }
+            let start = &current.start;
             // Not even b = 0 fits: hold the free joint that leaves its bounds most (relative
             // to its window), if enough joints stay free for the task.
             let mut worst = None;
@@ -566,12 +537,125 @@ impl<const M: usize, const N: usize> Problem<'_, M, N> {
                 Some(i) if n_free > M => {
                     held.free[i] = false;
                     held.qd[i] = clamp_plain(start[i], rb.lo[i], rb.hi[i]);
+                    n_free -= 1;
                     flags.set(rb.flag(i, start[i] > rb.hi[i]));
                 }
-                _ => return Err(Failed { start, flags }),
+                _ => {
+                    return Err(Failed {
+                        start: *start,
+                        flags,
+                    })
+                }
+            }
+            pass = self.held_pass(&held);
+            current = &pass;
+            if let Some(sol) = fit(current, rb, flags) {
+                return Ok(sol);
             }
         }
     }
+
+    /// A pass with some joints held: the free joints' Jacobian `J W` (mask `W`) carries the task
+    /// left by the held ones, and the self-motion lies in its null space.
+    #[inline(never)]
+    fn held_pass(&self, held: &Held<N>) -> Pass<N> {
+        let jac = self.jac;
+        let mut jw = *jac;
+        let mut w = SVector::<f64, N>::repeat(1.0);
+        for i in 0..N {
+            if !held.free[i] {
+                w[i] = 0.0;
+                jw.column_mut(i).fill(0.0);
+            }
+        }
+        let gram = jw * jw.transpose();
+        let sigma_w = smallest_singular_value_of_gram(&gram);
+        let pinv =
+            damped_pseudo_inverse_with_gram(&jw, &gram, self.damping.lambda_squared(sigma_w));
+        let task = held.qd + pinv * (self.v - jac * held.qd);
+        // The null-space projector of the free joints, P = W - (J W)# (J W), applied to a
+        // vector without forming it.
+        Pass::new(&task, self.null_term, self.null_prev, |x| {
+            let xw = x.component_mul(&w);
+            xw - pinv * (jw * xw)
+        })
+    }
+
+    /// Step 3 of [`resolve`]: the task slowed, `flags` what was found so far.
+    #[inline(never)]
+    fn slowed(
+        &self,
+        rb: &RateBounds<N>,
+        joints: &JointState<N>,
+        bounds: &JointBounds<N>,
+        mut flags: Flags,
+    ) -> Resolution<N> {
+        // The target: the same problem within the speed and position bounds only, or, if the
+        // task does not fit those either, the last solution scaled down until it does (from
+        // zero, which always fits them).
+        flags.set(Flags::TASK_INFEASIBLE);
+        let rb_sp = RateBounds::new(&joints.q, joints.dt, None, bounds);
+        let target = match self.saturate(&rb_sp) {
+            Ok(sol) => sol.qd,
+            Err(fail) => {
+                let (s, _) = largest_fitting_scale(&SVector::zeros(), &fail.start, &rb_sp)
+                    .unwrap_or((0.0, None));
+                let mut t = fail.start * s;
+                for i in 0..N {
+                    t[i] = clamp_plain(t[i], rb_sp.lo[i], rb_sp.hi[i]);
+                }
+                t
+            }
+        };
+        // From the previous rates (clamped into the bounds, which they fit by construction)
+        // towards the target, as far as fits.
+        let anchor =
+            SVector::<f64, N>::from_fn(|i, _| clamp_plain(joints.qd_prev[i], rb.lo[i], rb.hi[i]));
+        let dir = target - anchor;
+        let (s, binding) = largest_fitting_scale(&anchor, &dir, rb).unwrap_or((0.0, None));
+        if let Some(i) = binding {
+            flags.set(rb.flag(i, dir[i] > 0.0));
+        }
+        let mut qd = anchor + dir * s;
+        for i in 0..N {
+            qd[i] = clamp_plain(qd[i], rb.lo[i], rb.hi[i]);
+        }
+        let v = self.v;
+        let achieved = self.jac * qd;
+        let task_scale = if v.norm_squared() > 0.0 {
+            (achieved.dot(v) / v.norm_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        // The self-motion continues from the null-space part of what was commanded.
+        let null = match self.null_term {
+            Some(_) => qd - self.pinv * achieved,
+            None => SVector::zeros(),
+        };
+        Resolution {
+            qd,
+            sigma_min: self.sigma_min,
+            task_scale,
+            null,
+            flags,
+        }
+    }
+}
+
+/// Step 1 of [`resolve`] for one pass: the largest `b` in [0, 1] that fits the bounds, and the
+/// bit of the bound that set it if it is below 1 (added to `flags`); `None` if not even `b = 0`
+/// fits.
+#[inline(always)]
+fn fit<const N: usize>(pass: &Pass<N>, rb: &RateBounds<N>, mut flags: Flags) -> Option<Solved<N>> {
+    let (b, binding) = largest_fitting_scale(&pass.start, &pass.dir, rb)?;
+    if let Some(i) = binding {
+        flags.set(rb.flag(i, pass.dir[i] > 0.0));
+    }
+    Some(Solved {
+        qd: pass.start + pass.dir * b,
+        null: pass.base + pass.dir * b,
+        flags,
+    })
 }
 
 /// `x` clamped into `[lo, hi]` with plain comparisons (`f64::clamp` asserts `lo <= hi`).
@@ -594,13 +678,24 @@ fn clamp_plain(x: f64, lo: f64, hi: f64) -> f64 {
 /// `bound`, the tightest of the other bounds on that side).
 #[inline]
 fn braking_rate(d: f64, dt: f64, a: f64, bound: f64) -> f64 {
-    let d = if d > 0.0 { d } else { 0.0 };
-    // The curve lies above sqrt(2 a d) - a dt: no need to evaluate it where that is above the
-    // bound it would tighten.
-    let v_lim = bound + a * dt;
-    if 2.0 * a * d >= v_lim * v_lim {
+    if braking_cannot_bind(d, dt, a, bound) {
         return f64::INFINITY;
     }
+    braking_curve(if d > 0.0 { d } else { 0.0 }, dt, a)
+}
+
+/// Where [`braking_rate`] is infinite: the curve lies above `sqrt(2 a d) - a dt`, so it cannot
+/// tighten a `bound` below that. (False for a NaN.)
+#[inline(always)]
+fn braking_cannot_bind(d: f64, dt: f64, a: f64, bound: f64) -> bool {
+    let d = if d > 0.0 { d } else { 0.0 };
+    let v_lim = bound + a * dt;
+    2.0 * a * d >= v_lim * v_lim
+}
+
+/// [`braking_rate`] where it can bind (out of line: most steps need none).
+#[inline(never)]
+fn braking_curve(d: f64, dt: f64, a: f64) -> f64 {
     let u = a * dt * dt;
     let k = ((1.0 + 8.0 * d / u).sqrt() - 1.0) * 0.5;
     // floor() of a non-negative number by truncation (libm's floor is a call here).
@@ -616,94 +711,198 @@ enum Bound {
     Position,
 }
 
-/// Rate bounds of one step, and which limit sets each side.
-struct RateBounds<const N: usize> {
-    lo: SVector<f64, N>,
-    hi: SVector<f64, N>,
-    lo_kind: [Bound; N],
-    hi_kind: [Bound; N],
+/// One joint's rate window of a step, and which limit sets each side.
+struct JointWindow {
+    lo: f64,
+    hi: f64,
+    lo_kind: Bound,
+    hi_kind: Bound,
 }
 
-impl<const N: usize> RateBounds<N> {
+impl JointWindow {
+    /// The rate window of joint `i` for a step of `dt` from `q` after the rate `prev`: the speed
+    /// limit, the acceleration window around `prev`, and the position limits with braking.
+    /// Without `prev`, no acceleration window (the speed and position bounds only).
+    ///
+    /// Always inlined: [`RateBounds::new`] keeps only `lo` and `hi`, so the kinds cost nothing
+    /// there (plain min and max), and [`RateBounds::flag`] evaluates the same code again for the
+    /// kinds, only when a bound binds.
+    #[inline(always)]
+    fn new<const N: usize>(
+        q: f64,
+        dt: f64,
+        prev: Option<f64>,
+        b: &JointBounds<N>,
+        i: usize,
+    ) -> Self {
+        let JointWindow {
+            mut lo,
+            mut hi,
+            mut lo_kind,
+            mut hi_kind,
+        } = JointWindow::speed_and_acceleration(dt, prev, b, i);
+        let amax = b.qdd_max[i];
+        let prev = prev.unwrap_or(0.0);
+        // The braking curves, evaluated only where they can tighten the bound (a joint
+        // moving away from a limit, or far from it, skips them).
+        let brake_hi = braking_rate(b.q_max[i] - q, dt, amax, if hi > 0.0 { hi } else { 0.0 });
+        if brake_hi < hi {
+            hi = brake_hi;
+            hi_kind = Bound::Position;
+        }
+        let brake_lo = -braking_rate(q - b.q_min[i], dt, amax, if lo < 0.0 { -lo } else { 0.0 });
+        if brake_lo > lo {
+            lo = brake_lo;
+            lo_kind = Bound::Position;
+        }
+        if lo > hi {
+            // Only where the previous rates were not commanded by these bounds (a restored
+            // state, a start in motion, a lowered limit) or by rounding: keep the position
+            // and speed limits, give up the acceleration window (reported as its bound).
+            let x = conflict_rate(q, dt, prev, b, i);
+            lo = x;
+            hi = x;
+            lo_kind = Bound::Acceleration;
+            hi_kind = Bound::Acceleration;
+        }
+        JointWindow {
+            lo,
+            hi,
+            lo_kind,
+            hi_kind,
+        }
+    }
+
+    /// The first part of [`JointWindow::new`]: the speed limit and the acceleration window.
+    #[inline(always)]
+    fn speed_and_acceleration<const N: usize>(
+        dt: f64,
+        prev: Option<f64>,
+        b: &JointBounds<N>,
+        i: usize,
+    ) -> Self {
+        let (vmax, amax) = (b.qd_max[i], b.qdd_max[i]);
+        let (mut hi, mut hi_kind) = (vmax, Bound::Speed);
+        let (mut lo, mut lo_kind) = (-vmax, Bound::Speed);
+        if let Some(prev) = prev {
+            let step = amax * dt;
+            if prev + step < hi {
+                hi = prev + step;
+                hi_kind = Bound::Acceleration;
+            }
+            if prev - step > lo {
+                lo = prev - step;
+                lo_kind = Bound::Acceleration;
+            }
+        }
+        JointWindow {
+            lo,
+            hi,
+            lo_kind,
+            hi_kind,
+        }
+    }
+
+    /// Whether this window, the [`JointWindow::speed_and_acceleration`] of joint `i`, is already
+    /// its [`JointWindow::new`]: neither braking curve can bind, and the two sides do not
+    /// conflict.
+    #[inline(always)]
+    fn is_final<const N: usize>(&self, q: f64, dt: f64, b: &JointBounds<N>, i: usize) -> bool {
+        let amax = b.qdd_max[i];
+        let (lo, hi) = (self.lo, self.hi);
+        braking_cannot_bind(b.q_max[i] - q, dt, amax, if hi > 0.0 { hi } else { 0.0 })
+            & braking_cannot_bind(q - b.q_min[i], dt, amax, if lo < 0.0 { -lo } else { 0.0 })
+            & (lo <= hi)
+    }
+}
+
+/// The rate of a joint whose windows do not overlap (see [`JointWindow::new`]): `prev` clamped
+/// into the position and speed bounds, or zero if those do not overlap either.
+#[inline(never)]
+fn conflict_rate<const N: usize>(q: f64, dt: f64, prev: f64, b: &JointBounds<N>, i: usize) -> f64 {
+    let (vmax, amax) = (b.qd_max[i], b.qdd_max[i]);
+    let brake_hi = braking_rate(b.q_max[i] - q, dt, amax, vmax);
+    let brake_lo = -braking_rate(q - b.q_min[i], dt, amax, vmax);
+    let plo = if brake_lo > -vmax { brake_lo } else { -vmax };
+    let phi = if brake_hi < vmax { brake_hi } else { vmax };
+    if plo <= phi {
+        clamp_plain(prev, plo, phi)
+    } else {
+        0.0
+    }
+}
+
+/// Rate bounds of one step, and what they were computed from.
+struct RateBounds<'a, const N: usize> {
+    lo: SVector<f64, N>,
+    hi: SVector<f64, N>,
+    /// The inputs, kept so that [`RateBounds::flag`] can tell which limit set a bound (only
+    /// needed when one binds, so not worked out for every step).
+    q: &'a SVector<f64, N>,
+    dt: f64,
+    qd_prev: Option<&'a SVector<f64, N>>,
+    b: &'a JointBounds<N>,
+}
+
+impl<'a, const N: usize> RateBounds<'a, N> {
     /// The rate window of each joint for a step of `dt` from `q` after rates `qd_prev`: the speed
     /// limit, the acceleration window around `qd_prev`, and the position limits with braking.
     /// Without `qd_prev`, no acceleration window (the speed and position bounds only).
+    #[inline(always)]
     fn new(
+        q: &'a SVector<f64, N>,
+        dt: f64,
+        qd_prev: Option<&'a SVector<f64, N>>,
+        b: &'a JointBounds<N>,
+    ) -> Self {
+        // Most steps, no joint is near a limit: the speed and acceleration bounds are final, and
+        // this loop calls nothing (so it keeps everything in registers). Otherwise all again,
+        // with the braking curves.
+        let mut lo = SVector::zeros();
+        let mut hi = SVector::zeros();
+        let mut plain = true;
+        for i in 0..N {
+            let w = JointWindow::speed_and_acceleration(dt, qd_prev.map(|p| p[i]), b, i);
+            plain &= w.is_final(q[i], dt, b, i);
+            lo[i] = w.lo;
+            hi[i] = w.hi;
+        }
+        if !plain {
+            (lo, hi) = Self::with_braking(q, dt, qd_prev, b);
+        }
+        RateBounds {
+            lo,
+            hi,
+            q,
+            dt,
+            qd_prev,
+            b,
+        }
+    }
+
+    /// [`RateBounds::new`] near a position limit (or with conflicting bounds).
+    #[inline(never)]
+    fn with_braking(
         q: &SVector<f64, N>,
         dt: f64,
         qd_prev: Option<&SVector<f64, N>>,
         b: &JointBounds<N>,
-    ) -> Self {
-        let mut r = RateBounds {
-            lo: SVector::zeros(),
-            hi: SVector::zeros(),
-            lo_kind: [Bound::Speed; N],
-            hi_kind: [Bound::Speed; N],
-        };
+    ) -> (SVector<f64, N>, SVector<f64, N>) {
+        let mut lo = SVector::zeros();
+        let mut hi = SVector::zeros();
         for i in 0..N {
-            let (vmax, amax) = (b.qd_max[i], b.qdd_max[i]);
-            let step = amax * dt;
-            let (mut hi, mut hi_kind) = (vmax, Bound::Speed);
-            let (mut lo, mut lo_kind) = (-vmax, Bound::Speed);
-            let prev = match qd_prev {
-                Some(p) => p[i],
-                None => 0.0,
-            };
-            if qd_prev.is_some() {
-                if prev + step < hi {
-                    hi = prev + step;
-                    hi_kind = Bound::Acceleration;
-                }
-                if prev - step > lo {
-                    lo = prev - step;
-                    lo_kind = Bound::Acceleration;
-                }
-            }
-            // The braking curves, evaluated only where they can tighten the bound (a joint
-            // moving away from a limit, or far from it, skips them).
-            let brake_hi = braking_rate(b.q_max[i] - q[i], dt, amax, hi.max(0.0));
-            if brake_hi < hi {
-                hi = brake_hi;
-                hi_kind = Bound::Position;
-            }
-            let brake_lo = -braking_rate(q[i] - b.q_min[i], dt, amax, (-lo).max(0.0));
-            if brake_lo > lo {
-                lo = brake_lo;
-                lo_kind = Bound::Position;
-            }
-            if lo > hi {
-                // Only where the previous rates were not commanded by these bounds (a restored
-                // state, a start in motion, a lowered limit) or by rounding: keep the position
-                // and speed limits, give up the acceleration window (reported as its bound).
-                let brake_hi = braking_rate(b.q_max[i] - q[i], dt, amax, vmax);
-                let brake_lo = -braking_rate(q[i] - b.q_min[i], dt, amax, vmax);
-                let plo = if brake_lo > -vmax { brake_lo } else { -vmax };
-                let phi = if brake_hi < vmax { brake_hi } else { vmax };
-                let x = if plo <= phi {
-                    clamp_plain(prev, plo, phi)
-                } else {
-                    0.0
-                };
-                lo = x;
-                hi = x;
-                lo_kind = Bound::Acceleration;
-                hi_kind = Bound::Acceleration;
-            }
-            r.lo[i] = lo;
-            r.hi[i] = hi;
-            r.lo_kind[i] = lo_kind;
-            r.hi_kind[i] = hi_kind;
+            let w = JointWindow::new(q[i], dt, qd_prev.map(|p| p[i]), b, i);
+            lo[i] = w.lo;
+            hi[i] = w.hi;
         }
-        r
+        (lo, hi)
     }
 
     /// The status flag for joint `i` bound on its upper (`upper`) or lower side.
+    #[inline(never)]
     fn flag(&self, i: usize, upper: bool) -> u32 {
-        let kind = if upper {
-            self.hi_kind[i]
-        } else {
-            self.lo_kind[i]
-        };
+        let w = JointWindow::new(self.q[i], self.dt, self.qd_prev.map(|p| p[i]), self.b, i);
+        let kind = if upper { w.hi_kind } else { w.lo_kind };
         match kind {
             Bound::Position => Flags::JOINT_LIMIT_ACTIVE,
             Bound::Speed | Bound::Acceleration => Flags::VELOCITY_SATURATED,
@@ -772,7 +971,35 @@ impl FitWindow {
 
 /// The largest scale `a` in [0, 1] with `base + a dir` inside the bounds, and the joint whose
 /// bound sets it (if it is below 1); `None` if no `a` in [0, 1] fits.
+#[inline(always)]
 fn largest_fitting_scale<const N: usize>(
+    base: &SVector<f64, N>,
+    dir: &SVector<f64, N>,
+    rb: &RateBounds<N>,
+) -> Option<(f64, Option<usize>)> {
+    // The common case first, without a division: the whole segment `a` in [0, 1] inside the
+    // bounds with a margin, `base` in them and `base + dir` at least `1e-15 |dir|` short of
+    // them. The margin (about 9 ulps, more than the rounding of the window's
+    // `(hi - base) * (1 / dir)`) makes this exactly the window's answer: every joint's upper end
+    // rounds to at least 1 and its lower end to at most 0, so (1, no binding joint). An end
+    // that only touches a bound is left to the window, which may find it binding by rounding,
+    // as before.
+    const K: f64 = 1.0 + 1e-15;
+    let (to_hi, to_lo, step) = (rb.hi - base, base - rb.lo, dir * K);
+    let mut inside = true;
+    for i in 0..N {
+        inside &= (to_hi[i] >= 0.0) & (to_lo[i] >= 0.0);
+        inside &= (to_hi[i] >= step[i]) & (to_lo[i] >= -step[i]);
+    }
+    if inside {
+        return Some((1.0, None));
+    }
+    largest_fitting_scale_window(base, dir, rb)
+}
+
+/// [`largest_fitting_scale`] from the [`FitWindow`].
+#[inline(never)]
+fn largest_fitting_scale_window<const N: usize>(
     base: &SVector<f64, N>,
     dir: &SVector<f64, N>,
     rb: &RateBounds<N>,

@@ -66,6 +66,7 @@ impl<const D: usize> Cubic<D> {
     }
 
     /// Eqs. (18), (19) at time `t`, holding the ends outside `[t0, tf]`.
+    #[inline]
     pub fn sample(&self, t: f64) -> Sample<D> {
         if t <= self.t0 {
             return Sample {
@@ -126,6 +127,7 @@ impl<const D: usize> OutAndBack<D> {
     }
 
     /// Position and velocity at `t`.
+    #[inline]
     pub fn sample(&self, t: f64) -> Sample<D> {
         match &self.back {
             Some(back) if t > back.t0() => back.sample(t),

@@ -300,7 +300,10 @@ fn every_csv_column_is_documented_with_its_unit() {
     for (name, unit, _) in simulation::CSV_COLUMNS {
         let unit = if unit.is_empty() { "–" } else { unit };
         let row = format!("| `{name}` | {unit} |");
-        assert!(doc.contains(&row), "docs/reproduction.md lacks the row {row:?}");
+        assert!(
+            doc.contains(&row),
+            "docs/reproduction.md lacks the row {row:?}"
+        );
     }
     assert_eq!(
         simulation::csv_header().split(',').count(),

@@ -75,7 +75,7 @@ pub struct Parameters {
 
 impl Parameters {
     /// The parameters of `config` (its `None` fields at the FMU's start values).
-    pub fn new(mut config: Config) -> Self {
+    pub fn new(config: Config) -> Self {
         let return_time = config.trajectory.return_time.unwrap_or(PAPER_RETURN_TIME);
         let pitch_delta_x0 = config.pitch_control.delta_x0.unwrap_or(0.0);
         let delta_x_end = config
