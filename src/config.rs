@@ -907,7 +907,7 @@ mod tests {
         assert!(text.contains("trajectory.end"), "{text}");
         assert!(text.contains("1.0966 m"), "{text}");
         assert!(text.contains("0.6800 m"), "{text}");
-        // An external source is checked at run time instead (status bit 32).
+        // An external source is checked at run time instead (status value 32).
         c.trajectory.source = TrajectorySource::External;
         c.validate().unwrap();
         // A line whose ends are in reach but that passes inside the inner reach.

@@ -589,7 +589,7 @@ impl<const N: usize> Controller<N> {
         self.mode
     }
 
-    /// The arm's reach from joint 1, `(inner, outer)` \[m\] (what bit 32 is judged against).
+    /// The arm's reach from joint 1, `(inner, outer)` \[m\] (what status value 32 is judged against).
     pub fn reach(&self) -> (f64, f64) {
         self.reach
     }

@@ -353,12 +353,12 @@ impl<const N: usize> Approach<N> {
 /// limit, the acceleration window `|qd - qd_prev| <= qdd_max dt` and the position limits (with
 /// braking in time for them, see `braking_rate`). Then, in order:
 /// 1. task + self-motion: `qd(b) = task + u_prev + b (goal - u_prev)`, the largest `b` in [0, 1]
-///    that fits. `b < 1` means a bound changed the result and is reported (bit 4 for a speed or
-///    acceleration bound, bit 2 for a position bound).
+///    that fits. `b < 1` means a bound changed the result and is reported (status value 4 for
+///    a speed or acceleration bound, value 2 for a position bound).
 /// 2. If not even `b = 0` fits, the joint that leaves its bounds most is held at its bound and
 ///    the others re-solve the task and the self-motion without it (saturation in the null space,
 ///    after Flacco et al.); again while more than `M` joints are free.
-/// 3. If the free joints cannot carry the task, the task is slowed (`TASK_INFEASIBLE`, bit 16,
+/// 3. If the free joints cannot carry the task, the task is slowed (`TASK_INFEASIBLE`, value 16,
 ///    and the binding bound's bit): steps 1 and 2 are solved again with the speed and position
 ///    bounds only (what the joints would do if they could accelerate at will; if even that
 ///    fails, that task scaled down along its direction until it fits), and the rates move from
@@ -1290,7 +1290,7 @@ mod tests {
             prop_assert!(r3.qd.iter().all(|x| x.is_finite()));
         }
 
-        /// Status bit 4 is true in both directions: set exactly when a speed or acceleration
+        /// Status value 4 is true in both directions: set exactly when a speed or acceleration
         /// bound changed the result, against the same resolution with those bounds lifted.
         #[test]
         fn velocity_bit_is_set_exactly_when_a_bound_changed_the_result(

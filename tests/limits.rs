@@ -1,7 +1,7 @@
 //! The limits mean what they say, in every step of every mode: the total joint speed within
 //! `qd_max`, the total joint acceleration (the change of the commanded rate over a step, over
 //! the step) within `qdd_max`, the joints within their position limits; where the task alone
-//! would need more, it is slowed and status bit 16 says so. Random starts, references, gains,
+//! would need more, it is slowed and status value 16 says so. Random starts, references, gains,
 //! limits and step sizes, not only the default run.
 
 use proptest::prelude::*;
@@ -157,8 +157,8 @@ proptest! {
     }
 }
 
-/// Where the task alone needs more acceleration than the joints have, it is slowed and bit 16
-/// says so; where it does not, bit 16 stays clear.
+/// Where the task alone needs more acceleration than the joints have, it is slowed and value 16
+/// says so; where it does not, value 16 stays clear.
 #[test]
 fn a_task_that_asks_too_much_is_slowed_and_reported_and_only_then() {
     let mut config = Config::default();

@@ -240,18 +240,29 @@ fn default_config_prints_the_pitch_experiment_on_request() {
     );
 }
 
-#[test]
-fn simulate_refuses_the_pitch_feedback_mode_and_says_where_it_runs() {
-    let dir = scratch("pitch-mode");
-    let file = dir.join("pitch.toml");
-    fs::write(&file, "[controller]\nmode = \"pitch_control\"\n").unwrap();
+/// Runs `uvms-zmp simulate --config FILE` in a fresh directory, FILE holding `toml`; returns the
+/// directory and the output.
+fn simulate_with(name: &str, file: &str, toml: &str) -> (PathBuf, Output) {
+    let dir = scratch(name);
+    let path = dir.join(file);
+    fs::write(&path, toml).unwrap();
     let out = uvms_zmp()
         .current_dir(&dir)
         .arg("simulate")
         .arg("--config")
-        .arg(&file)
+        .arg(&path)
         .output()
         .unwrap();
+    (dir, out)
+}
+
+#[test]
+fn simulate_refuses_the_pitch_feedback_mode_and_says_where_it_runs() {
+    let (dir, out) = simulate_with(
+        "pitch-mode",
+        "pitch.toml",
+        "[controller]\nmode = \"pitch_control\"\n",
+    );
     let err = stderr(&out);
     assert!(!out.status.success());
     assert!(
@@ -263,16 +274,7 @@ fn simulate_refuses_the_pitch_feedback_mode_and_says_where_it_runs() {
 
 #[test]
 fn an_unreachable_trajectory_is_refused_with_the_file_and_the_distances() {
-    let dir = scratch("reach");
-    let file = dir.join("far.toml");
-    fs::write(&file, "[trajectory]\nend = [1.0, 0.55]\n").unwrap();
-    let out = uvms_zmp()
-        .current_dir(&dir)
-        .arg("simulate")
-        .arg("--config")
-        .arg(&file)
-        .output()
-        .unwrap();
+    let (_, out) = simulate_with("reach", "far.toml", "[trajectory]\nend = [1.0, 0.55]\n");
     let err = stderr(&out);
     assert!(!out.status.success());
     for needle in [
@@ -287,16 +289,7 @@ fn an_unreachable_trajectory_is_refused_with_the_file_and_the_distances() {
 
 #[test]
 fn a_start_out_of_reach_names_the_file_and_the_field() {
-    let dir = scratch("start");
-    let file = dir.join("start.toml");
-    fs::write(&file, "[simulation]\nq1 = -1.5\n").unwrap();
-    let out = uvms_zmp()
-        .current_dir(&dir)
-        .arg("simulate")
-        .arg("--config")
-        .arg(&file)
-        .output()
-        .unwrap();
+    let (_, out) = simulate_with("start", "start.toml", "[simulation]\nq1 = -1.5\n");
     let err = stderr(&out);
     assert!(!out.status.success());
     for needle in ["start.toml", "simulation.q1", "out of reach"] {
@@ -326,18 +319,11 @@ fn the_pitch_experiment_runs_both_laws_and_writes_its_files() {
 #[test]
 fn a_slowed_task_prints_a_warning_and_a_status_row() {
     // Joints too slow for the line: the task is slowed, and the table and a warning say so.
-    let dir = scratch("slow");
-    let file = dir.join("slow.toml");
-    let mut text = String::from("[trajectory]\nduration = 0.5\n");
-    text.push_str("[simulation]\nt_end = 1.0\n");
-    fs::write(&file, text).unwrap();
-    let out = uvms_zmp()
-        .current_dir(&dir)
-        .arg("simulate")
-        .arg("--config")
-        .arg(&file)
-        .output()
-        .unwrap();
+    let (_, out) = simulate_with(
+        "slow",
+        "slow.toml",
+        "[trajectory]\nduration = 0.5\n[simulation]\nt_end = 1.0\n",
+    );
     assert!(out.status.success(), "{}", stderr(&out));
     let table = String::from_utf8(out.stdout).unwrap();
     assert!(table.contains("status values seen"), "{table}");

@@ -547,6 +547,32 @@ pub struct IntParam {
     pub set: fn(&mut Parameters, i32) -> bool,
 }
 
+/// An Integer 0/1 switch over an optional config field: 1 = `Some` of the kept value, 0 = `None`
+/// (the kept value stays, for switching on again).
+macro_rules! switch {
+    ($name:literal, $path:literal, $desc:literal, $values:literal, |$p:ident| $field:expr, $kept:expr) => {
+        IntParam {
+            name: $name,
+            path: $path,
+            max: 1,
+            description: $desc,
+            values: $values,
+            get: |$p: &Parameters| i32::from($field.is_some()),
+            set: |$p: &mut Parameters, v: i32| match v {
+                0 => {
+                    $field = None;
+                    true
+                }
+                1 => {
+                    $field = Some($kept);
+                    true
+                }
+                _ => false,
+            },
+        }
+    };
+}
+
 /// Every Integer parameter, in value-reference order (`INT_PARAMS\[i\]` has value reference `i`).
 pub const INT_PARAMS: &[IntParam] = &[
     IntParam {
@@ -588,63 +614,30 @@ pub const INT_PARAMS: &[IntParam] = &[
                 .is_some()
         },
     },
-    IntParam {
-        name: "traj_return",
-        path: "trajectory.return_time",
-        max: 1,
-        description: "0 = the internal line is run once and its end held; 1 = it is run back, end to start, at traj_return_time (and the ZMP target from delta_x_end back to delta_x)",
-        values: "0 (no return) or 1 (return at traj_return_time)",
-        get: |p| i32::from(p.config.trajectory.return_time.is_some()),
-        set: |p, v| match v {
-            0 => {
-                p.config.trajectory.return_time = None;
-                true
-            }
-            1 => {
-                p.config.trajectory.return_time = Some(p.return_time);
-                true
-            }
-            _ => false,
-        },
-    },
-    IntParam {
-        name: "pitch_delta_x0_source",
-        path: "pitch_control.delta_x0",
-        max: 1,
-        description: "Pitch feedback (mode 2): the ZMP target at zero pitch is 0 = taken from the measured state at initialization, x_zmp_meas + pitch_k_ff * pitch_meas (the floater assumed floating in balance then), or 1 = the parameter pitch_delta_x0",
-        values: "0 (from the measured state) or 1 (the parameter pitch_delta_x0)",
-        get: |p| i32::from(p.config.pitch_control.delta_x0.is_some()),
-        set: |p, v| match v {
-            0 => {
-                p.config.pitch_control.delta_x0 = None;
-                true
-            }
-            1 => {
-                p.config.pitch_control.delta_x0 = Some(p.pitch_delta_x0);
-                true
-            }
-            _ => false,
-        },
-    },
-    IntParam {
-        name: "zmp_schedule",
-        path: "trajectory.delta_x_end",
-        max: 1,
-        description: "ZMP target of modes 0 and 1 with the internal source: 0 = the constant delta_x; 1 = scheduled from delta_x to delta_x_end on the line's cubic timing (and back with traj_return), as in the paper's Section V.2",
-        values: "0 (constant delta_x) or 1 (delta_x to delta_x_end)",
-        get: |p| i32::from(p.config.trajectory.delta_x_end.is_some()),
-        set: |p, v| match v {
-            0 => {
-                p.config.trajectory.delta_x_end = None;
-                true
-            }
-            1 => {
-                p.config.trajectory.delta_x_end = Some(p.delta_x_end);
-                true
-            }
-            _ => false,
-        },
-    },
+    switch!(
+        "traj_return",
+        "trajectory.return_time",
+        "0 = the internal line is run once and its end held; 1 = it is run back, end to start, at traj_return_time (and the ZMP target from delta_x_end back to delta_x)",
+        "0 (no return) or 1 (return at traj_return_time)",
+        |p| p.config.trajectory.return_time,
+        p.return_time
+    ),
+    switch!(
+        "pitch_delta_x0_source",
+        "pitch_control.delta_x0",
+        "Pitch feedback (mode 2): the ZMP target at zero pitch is 0 = taken from the measured state at initialization, x_zmp_meas + pitch_k_ff * pitch_meas (the floater assumed floating in balance then), or 1 = the parameter pitch_delta_x0",
+        "0 (from the measured state) or 1 (the parameter pitch_delta_x0)",
+        |p| p.config.pitch_control.delta_x0,
+        p.pitch_delta_x0
+    ),
+    switch!(
+        "zmp_schedule",
+        "trajectory.delta_x_end",
+        "ZMP target of modes 0 and 1 with the internal source: 0 = the constant delta_x; 1 = scheduled from delta_x to delta_x_end on the line's cubic timing (and back with traj_return), as in the paper's Section V.2",
+        "0 (constant delta_x) or 1 (delta_x to delta_x_end)",
+        |p| p.config.trajectory.delta_x_end,
+        p.delta_x_end
+    ),
 ];
 
 /// The Integer parameter behind a value reference.
