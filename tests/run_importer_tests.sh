@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The importer tests of the FMU (called by the README's test command):
 #   1. tests/setup_python.sh (pinned fmpy, libcosimpy, pytest in .venv)
-#   2. cargo xtask fmu -> <target dir>/fmu/UvmsZmpController.fmu (target/, or
-#      $CARGO_TARGET_DIR; a relative one is relative to the current directory)
+#   2. cargo xtask fmu -> <target dir>/fmu/UvmsZmpController.fmu and
+#      UvmsFloaterPlant.fmu (target/, or $CARGO_TARGET_DIR; a relative one is
+#      relative to the current directory)
 #   3. the C host tests (ASan+UBSan and valgrind) against the trivial reference
-#      FMU (proves the harness) and the controller FMU, plus the compile-time
-#      signature check of the FMU's generated header
+#      FMU (proves the harness), the controller FMU and the plant FMU, plus the
+#      compile-time signature check of each FMU's generated header
 #   4. pytest -q tests/python (fmpy and libcosimpy), last, so its summary line
 #      closes the output.
 # Every stage runs even when an earlier one failed; the exit code is non-zero
@@ -23,6 +24,7 @@ bash "$here/setup_python.sh" || { echo "setup_python.sh failed" >&2; exit 1; }
 py="$root/.venv/bin/python"
 
 fmu="$target/fmu/UvmsZmpController.fmu"
+plant_fmu="$target/fmu/UvmsFloaterPlant.fmu"
 echo "== cargo xtask fmu"
 if ! cargo xtask fmu; then failed+=("cargo xtask fmu"); fi
 
@@ -35,24 +37,26 @@ ref="$work/TrivialReference.fmu"
 echo "== C host tests: reference FMU"
 if ! bash "$here/c/run_c_tests.sh" "$ref"; then failed+=("C host tests (reference FMU)"); fi
 
-# the FMU's cbindgen header, wherever fmu/ keeps it
-header="$(find "$root/fmu" -maxdepth 3 -name '*.h' -path '*include*' | sort | head -n1)"
-[[ -n "$header" ]] || header="$(find "$root/fmu" -maxdepth 2 -name '*.h' | sort | head -n1)"
-echo "== C host tests: controller FMU"
-if [[ ! -f "$fmu" ]]; then
-    echo "not ok - $fmu missing"; failed+=("C host tests (controller FMU missing)")
-elif [[ -z "$header" ]]; then
-    echo "not ok - no generated C header found under fmu/"; failed+=("signature check (no header)")
-    bash "$here/c/run_c_tests.sh" "$fmu" || failed+=("C host tests (controller FMU)")
-else
-    bash "$here/c/run_c_tests.sh" "$fmu" --signature-header "$header" || failed+=("C host tests (controller FMU)")
-fi
+for pair in "controller:$fmu" "plant:$plant_fmu"; do
+    what="${pair%%:*}"; f="${pair#*:}"
+    # the FMU's cbindgen header: fmu/include/<model identifier>.h
+    header="$root/fmu/include/$(basename "$f" .fmu).h"
+    echo "== C host tests: $what FMU"
+    if [[ ! -f "$f" ]]; then
+        echo "not ok - $f missing"; failed+=("C host tests ($what FMU missing)")
+    elif [[ ! -f "$header" ]]; then
+        echo "not ok - no generated C header $header"; failed+=("signature check ($what: no header)")
+        bash "$here/c/run_c_tests.sh" "$f" || failed+=("C host tests ($what FMU)")
+    else
+        bash "$here/c/run_c_tests.sh" "$f" --signature-header "$header" || failed+=("C host tests ($what FMU)")
+    fi
+done
 
 echo "== pytest (fmpy, libcosimpy)"
 if [[ ${#failed[@]} -gt 0 ]]; then
     echo "failed before pytest: ${failed[*]}"
 fi
-UVMS_FMU="$fmu" UVMS_REFERENCE_FMU="$ref" \
+UVMS_FMU="$fmu" UVMS_PLANT_FMU="$plant_fmu" UVMS_REFERENCE_FMU="$ref" \
     "$py" -m pytest -q -p no:cacheprovider "$here/python"
 rc=$?
 if [[ $rc -ne 0 ]]; then failed+=("pytest"); fi

@@ -1279,6 +1279,55 @@ out:
     if (b) api.FreeInstance(b);
 }
 
+static void t_serialized_state_carries_real_parameters_and_noise(void) {
+    /* The floater plant (skipped for other FMUs): a blob of an instance with non-default Real
+     * parameters and IMU noise on, restored into a fresh instance with the defaults: the
+     * parameters come back, and the runs (noise included) continue identically. */
+    const ProfileVar *noise = find_var(PROFILE_REAL_FIXED, PROFILE_N_REAL_FIXED, "imu_pitch_noise_std");
+    const ProfileVar *trim = find_var(PROFILE_REAL_FIXED, PROFILE_N_REAL_FIXED, "buoyancy_x");
+    if (!noise || !trim) {
+        fprintf(stderr, "    skipped: no imu_pitch_noise_std or buoyancy_x\n");
+        return;
+    }
+    fmi2Component a = instantiate("noisy A", NULL), b = NULL;
+    fmi2Byte *blob = NULL;
+    CHECK(a != NULL, "instantiate");
+    if (!a) return;
+    const double values[] = {0.01, 0.0};
+    const fmi2ValueReference vrs[] = {noise->vr, trim->vr};
+    CHECK(api.SetReal(a, vrs, 2, values) == fmi2OK && initialize(a, 0) == fmi2OK, "A with noise");
+    CHECK(run_trace(a, 0, 100, 0, trace_a) == 0, "A 100 steps");
+    fmi2FMUstate s = NULL, sb = NULL;
+    size_t size = 0;
+    CHECK(api.GetFMUstate(a, &s) == fmi2OK && api.SerializedFMUstateSize(a, s, &size) == fmi2OK, "size");
+    blob = malloc(size ? size : 1);
+    CHECK(api.SerializeFMUstate(a, s, blob, size) == fmi2OK, "serialize");
+    api.FreeFMUstate(a, &s);
+    CHECK(run_trace(a, 100, 200, 0, trace_b) == 0, "A 100..200");
+    b = new_initialized("noisy B", NULL, 0);
+    CHECK(b != NULL, "B with the defaults");
+    if (!b) goto out;
+    CHECK(api.DeSerializeFMUstate(b, blob, size, &sb) == fmi2OK && sb && api.SetFMUstate(b, sb) == fmi2OK,
+          "restore into B");
+    if (sb) api.FreeFMUstate(b, &sb);
+    double got[2] = {-1, -1};
+    CHECK(api.GetReal(b, vrs, 2, got) == fmi2OK && got[0] == values[0] && got[1] == values[1],
+          "parameters restored: %g %g", got[0], got[1]);
+    CHECK(run_trace(b, 100, 200, 0, trace_c) == 0, "B 100..200");
+    CHECK(traces_equal(trace_b, trace_c, 100, "restored with its parameters and noise"), "identical");
+    /* the noise is on: the run differs from a noise-free one of the same trim */
+    fmi2Component d = instantiate("quiet", NULL);
+    if (d && api.SetReal(d, &trim->vr, 1, &values[1]) == fmi2OK && initialize(d, 0) == fmi2OK) {
+        CHECK(run_trace(d, 0, 100, 0, trace_d) == 0, "quiet run");
+        CHECK(!traces_equal(trace_a, trace_d, 100, "(expected to differ) noisy vs quiet"), "the noise shows");
+    }
+    if (d) api.FreeInstance(d);
+out:
+    free(blob);
+    api.FreeInstance(a);
+    if (b) api.FreeInstance(b);
+}
+
 int main(int argc, char **argv) {
     if (argc != 3) {
         fprintf(stderr, "usage: %s FMU_DIR ODD_DIR\n", argv[0]);
@@ -1324,6 +1373,8 @@ int main(int argc, char **argv) {
     run_test("a step needing too many internal steps is refused and changes nothing", t_too_long_step_refused);
     run_test("an EE reference out of reach: one warning, status value 32 while it lasts", t_out_of_reach_warning);
     run_test("a serialized state carries the Integer parameters", t_serialized_state_carries_parameters);
+    run_test("a serialized state carries Real parameters and the IMU noise's state",
+             t_serialized_state_carries_real_parameters_and_noise);
     printf("# host_test %s: %d passed, %d failed\n", PROFILE_MODEL_IDENTIFIER, n_passed, n_failed);
     /* the library is not dlclose'd: sanitizer reports keep its symbols */
     return n_failed > 99 ? 99 : n_failed;

@@ -60,3 +60,10 @@ def test_controller_fmu_in_libcosim(controller_fmu, mode):
     if mode in (0, 1):
         # ideal servos through libcosim's override manipulator: the EE stays on the line
         assert outs["ee_error"] < 5e-3, outs
+
+
+def test_plant_fmu_in_libcosim(plant_fmu):
+    """The floater plant FMU, held at its start (q_cmd at its start values): at rest."""
+    result = check(plant_fmu, 0)
+    outs = result["outputs"]
+    assert abs(outs["qd_1"]) < 1e-9 and abs(outs["surge_x"]) < 1e-9, outs

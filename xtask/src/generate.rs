@@ -12,21 +12,67 @@ pub fn root() -> PathBuf {
         .to_path_buf()
 }
 
-pub const XML_PATH: &str = "modelDescription/UvmsZmpController.xml";
-pub const HEADER_PATH: &str = "fmu/include/UvmsZmpController.h";
+/// One FMU of the workspace: its binding crate and its checked-in generated files.
+pub struct FmuSpec {
+    /// The `modelIdentifier`, also the cdylib's name and the FMU's file name.
+    pub model_identifier: &'static str,
+    /// The binding crate's package name (for `cargo build -p`).
+    pub package: &'static str,
+    /// The checked-in modelDescription.xml.
+    pub xml_path: &'static str,
+    /// The checked-in cbindgen header.
+    pub header_path: &'static str,
+    /// The header's include guard.
+    pub include_guard: &'static str,
+    /// The model's static description.
+    pub description: fn() -> fmi2_export::ModelDescription,
+}
 
-/// modelDescription.xml from the controller's variable table.
-pub fn model_description() -> Result<String, String> {
-    let desc = UvmsZmpController::UvmsZmp::description();
-    fmi2_export::xml::validate(&desc).map_err(|e| format!("variable table: {e}"))?;
+/// The controller FMU.
+pub const CONTROLLER: FmuSpec = FmuSpec {
+    model_identifier: "UvmsZmpController",
+    package: "uvms_zmp_fmu",
+    xml_path: "modelDescription/UvmsZmpController.xml",
+    header_path: "fmu/include/UvmsZmpController.h",
+    include_guard: "UVMS_ZMP_CONTROLLER_H",
+    description: UvmsZmpController::UvmsZmp::description,
+};
+
+/// The floater plant FMU.
+pub const PLANT: FmuSpec = FmuSpec {
+    model_identifier: "UvmsFloaterPlant",
+    package: "uvms_floater_plant_fmu",
+    xml_path: "modelDescription/UvmsFloaterPlant.xml",
+    header_path: "fmu/include/UvmsFloaterPlant.h",
+    include_guard: "UVMS_FLOATER_PLANT_H",
+    description: UvmsFloaterPlant::FloaterPlant::description,
+};
+
+/// Every FMU `cargo xtask fmu` builds.
+pub const FMUS: [&FmuSpec; 2] = [&CONTROLLER, &PLANT];
+
+/// modelDescription.xml from an FMU's variable table.
+pub fn model_description(fmu: &FmuSpec) -> Result<String, String> {
+    let desc = (fmu.description)();
+    fmi2_export::xml::validate(&desc)
+        .map_err(|e| format!("{}: variable table: {e}", fmu.model_identifier))?;
     Ok(fmi2_export::xml::model_description_xml(&desc))
 }
 
-/// The C header, by cbindgen from the layer's exports file.
-pub fn header() -> Result<String, String> {
+/// An FMU's C header, by cbindgen from the layer's exports file (the same declarations for
+/// every FMU; the text around them names the library). `fmu/cbindgen.toml` is the controller's
+/// configuration; another FMU gets its own include guard and library name in the header comment.
+pub fn header(fmu: &FmuSpec) -> Result<String, String> {
     let root = root();
-    let config = cbindgen::Config::from_file(root.join("fmu/cbindgen.toml"))
+    let mut config = cbindgen::Config::from_file(root.join("fmu/cbindgen.toml"))
         .map_err(|e| format!("cbindgen.toml: {e}"))?;
+    config.include_guard = Some(fmu.include_guard.to_owned());
+    config.header = config.header.map(|h| {
+        h.replace(
+            &format!("{}.so", CONTROLLER.model_identifier),
+            &format!("{}.so", fmu.model_identifier),
+        )
+    });
     let bindings = cbindgen::Builder::new()
         .with_config(config)
         .with_src(root.join("fmu/fmi2").join(fmi2_export::EXPORTS_FILE))
@@ -38,10 +84,12 @@ pub fn header() -> Result<String, String> {
 }
 
 fn generated() -> Result<Vec<(&'static str, String)>, String> {
-    Ok(vec![
-        (XML_PATH, model_description()?),
-        (HEADER_PATH, header()?),
-    ])
+    let mut out = Vec::new();
+    for fmu in FMUS {
+        out.push((fmu.xml_path, model_description(fmu)?));
+        out.push((fmu.header_path, header(fmu)?));
+    }
+    Ok(out)
 }
 
 /// Writes every generated file; returns the paths that changed.
@@ -135,8 +183,31 @@ mod tests {
     ];
 
     #[test]
+    fn the_staleness_check_covers_every_fmu() {
+        let paths: Vec<&str> = super::generated()
+            .unwrap()
+            .into_iter()
+            .map(|(p, _)| p)
+            .collect();
+        assert_eq!(
+            paths,
+            [
+                "modelDescription/UvmsZmpController.xml",
+                "fmu/include/UvmsZmpController.h",
+                "modelDescription/UvmsFloaterPlant.xml",
+                "fmu/include/UvmsFloaterPlant.h",
+            ]
+        );
+    }
+
+    #[test]
     fn header_declares_exactly_the_34_functions() {
-        let h = super::header().unwrap();
+        for fmu in super::FMUS {
+            header_declares_the_34_functions(&super::header(fmu).unwrap());
+        }
+    }
+
+    fn header_declares_the_34_functions(h: &str) {
         // Declarations start in column 0 (doc comments are indented).
         let mut declared: Vec<String> = h
             .lines()
@@ -195,8 +266,11 @@ mod signature_check {
             eprintln!("SKIPPED: fmi2Functions.h not found; set FMI2_HEADERS_DIR to check the header's signatures");
             return;
         };
-        let mut src =
-            String::from("#include \"fmi2Functions.h\"\n#include \"UvmsZmpController.h\"\n");
+        let mut src = String::from("#include \"fmi2Functions.h\"\n");
+        for fmu in super::FMUS {
+            let name = std::path::Path::new(fmu.header_path).file_name().unwrap();
+            src.push_str(&format!("#include \"{}\"\n", name.to_string_lossy()));
+        }
         for f in super::tests::FMI2_CS_FUNCTIONS {
             src.push_str(&format!("fmi2{f}TYPE *check_{f} = fmi2{f};\n"));
         }

@@ -1,5 +1,6 @@
-//! Project tasks: `cargo xtask fmu` builds and packages the FMU, `cargo xtask check-generated`
-//! fails when a checked-in generated file (modelDescription XML, C header) is stale.
+//! Project tasks: `cargo xtask fmu` builds and packages the FMUs (the controller and the floater
+//! plant), `cargo xtask check-generated` fails when a checked-in generated file
+//! (modelDescription XML, C header) is stale.
 
 mod docs;
 mod generate;
@@ -16,9 +17,10 @@ fn main() -> ExitCode {
         _ => {
             eprintln!(
                 "usage: cargo xtask <task>\n\n\
-                 fmu              build the cdylib (release), regenerate XML and header, write\n\
-                 \x20                <target dir>/fmu/UvmsZmpController.fmu (target/, or $CARGO_TARGET_DIR)\n\
-                 generate         regenerate modelDescription/UvmsZmpController.xml and fmu/include/UvmsZmpController.h\n\
+                 fmu              build the cdylibs (release), regenerate XML and headers, write\n\
+                 \x20                <target dir>/fmu/UvmsZmpController.fmu and UvmsFloaterPlant.fmu\n\
+                 \x20                (target/, or $CARGO_TARGET_DIR)\n\
+                 generate         regenerate modelDescription/<FMU>.xml and fmu/include/<FMU>.h of both FMUs\n\
                  check-generated  fail if those checked-in files differ from what the code generates"
             );
             return ExitCode::from(2);

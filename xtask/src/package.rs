@@ -1,5 +1,6 @@
-//! `cargo xtask fmu`: build, verify and zip `<target dir>/fmu/UvmsZmpController.fmu` (the target
-//! directory: `target/`, or `$CARGO_TARGET_DIR`).
+//! `cargo xtask fmu`: build, verify and zip `<target dir>/fmu/UvmsZmpController.fmu` and
+//! `<target dir>/fmu/UvmsFloaterPlant.fmu` (the target directory: `target/`, or
+//! `$CARGO_TARGET_DIR`).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -7,9 +8,9 @@ use std::process::Command;
 
 use zip::write::SimpleFileOptions;
 
+use crate::generate::{FmuSpec, CONTROLLER, FMUS};
 use crate::{docs, generate};
 
-const MODEL: &str = "UvmsZmpController";
 /// The only shared libraries the FMU may need: anything else may be missing on a user's machine.
 /// `ld-linux-x86-64.so.2` is glibc's own loader (Rust's thread-locals call its `__tls_get_addr`);
 /// it ships in the same package as libc.so.6, so it adds no requirement.
@@ -36,35 +37,41 @@ pub fn fmu() -> Result<(), String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let target = target_dir();
     // The build runs in the workspace root: pass the target directory absolute so that the
-    // library lands where it is looked for below.
+    // libraries land where they are looked for below.
+    let mut args = vec!["build", "--release", "--lib"];
+    for fmu in FMUS {
+        args.extend(["-p", fmu.package]);
+    }
     let status = Command::new(cargo)
         .current_dir(generate::root())
         .env("CARGO_TARGET_DIR", &target)
-        .args(["build", "--release", "-p", "uvms_zmp_fmu", "--lib"])
+        .args(&args)
         .status()
         .map_err(|e| format!("running cargo: {e}"))?;
     if !status.success() {
-        return Err("cargo build of the FMU library failed".into());
+        return Err("cargo build of the FMU libraries failed".into());
     }
     let changed = generate::write_all()?;
     if !changed.is_empty() {
         eprintln!("xtask: regenerated {} (commit them)", changed.join(", "));
     }
-    let so = target.join("release").join(format!("lib{MODEL}.so"));
-    check_shared_object(&so)?;
-
     let out_dir = target.join("fmu");
     std::fs::create_dir_all(&out_dir).map_err(|e| e.to_string())?;
-    let fmu_path = out_dir.join(format!("{MODEL}.fmu"));
-    let tmp = out_dir.join(format!(".{MODEL}.fmu.tmp"));
-    write_zip(&tmp, &so)?;
-    // Rename so that a parallel reader never sees a half-written archive.
-    std::fs::rename(&tmp, &fmu_path).map_err(|e| e.to_string())?;
-    eprintln!("xtask: wrote {}", fmu_path.display());
+    for fmu in FMUS {
+        let model = fmu.model_identifier;
+        let so = target.join("release").join(format!("lib{model}.so"));
+        check_shared_object(&so)?;
+        let fmu_path = out_dir.join(format!("{model}.fmu"));
+        let tmp = out_dir.join(format!(".{model}.fmu.tmp"));
+        write_zip(fmu, &tmp, &so)?;
+        // Rename so that a parallel reader never sees a half-written archive.
+        std::fs::rename(&tmp, &fmu_path).map_err(|e| e.to_string())?;
+        eprintln!("xtask: wrote {}", fmu_path.display());
+    }
     Ok(())
 }
 
-fn write_zip(path: &Path, so: &Path) -> Result<(), String> {
+fn write_zip(fmu: &FmuSpec, path: &Path, so: &Path) -> Result<(), String> {
     let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut zip = zip::ZipWriter::new(file);
     let opts = SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
@@ -74,25 +81,34 @@ fn write_zip(path: &Path, so: &Path) -> Result<(), String> {
     };
     add(
         "modelDescription.xml",
-        generate::model_description()?.as_bytes(),
+        generate::model_description(fmu)?.as_bytes(),
     )?;
     let lib = std::fs::read(so).map_err(|e| format!("{}: {e}", so.display()))?;
-    add(&format!("binaries/linux64/{MODEL}.so"), &lib)?;
-    let config_dir = generate::root().join("config");
-    let mut configs: Vec<PathBuf> = std::fs::read_dir(&config_dir)
-        .map_err(|e| format!("{}: {e}", config_dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-        .collect();
-    configs.sort();
-    for c in &configs {
-        let name = c.file_name().unwrap().to_string_lossy().into_owned();
-        add(
-            &format!("resources/{name}"),
-            &std::fs::read(c).map_err(|e| e.to_string())?,
-        )?;
+    add(
+        &format!("binaries/linux64/{}.so", fmu.model_identifier),
+        &lib,
+    )?;
+    if fmu.model_identifier == CONTROLLER.model_identifier {
+        let config_dir = generate::root().join("config");
+        let mut configs: Vec<PathBuf> = std::fs::read_dir(&config_dir)
+            .map_err(|e| format!("{}: {e}", config_dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        configs.sort();
+        for c in &configs {
+            let name = c.file_name().unwrap().to_string_lossy().into_owned();
+            add(
+                &format!("resources/{name}"),
+                &std::fs::read(c).map_err(|e| e.to_string())?,
+            )?;
+        }
+        add("documentation/index.html", docs::index_html().as_bytes())?;
+    } else {
+        // The plant reads no resources; the folder is there for importers that expect one.
+        zip.add_directory("resources/", opts)
+            .map_err(|e| e.to_string())?;
     }
-    add("documentation/index.html", docs::index_html().as_bytes())?;
     zip.finish().map_err(|e| e.to_string())?;
     Ok(())
 }
@@ -173,21 +189,23 @@ mod tests {
     #[test]
     fn shared_object_exports_only_fmi_and_needs_only_the_c_runtime() {
         // This test runs as <target dir>/debug/deps/xtask-*, in xtask/ (so a relative
-        // CARGO_TARGET_DIR would not resolve): the library is built next to it.
+        // CARGO_TARGET_DIR would not resolve): the libraries are built next to it.
         let exe = std::env::current_exe().unwrap();
         let profile_dir = exe.parent().and_then(Path::parent).unwrap();
         let target = profile_dir.parent().unwrap();
-        let so = profile_dir.join(format!("lib{MODEL}.so"));
-        if !so.exists() {
-            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-            let ok = Command::new(cargo)
-                .current_dir(generate::root())
-                .env("CARGO_TARGET_DIR", target)
-                .args(["build", "-p", "uvms_zmp_fmu", "--lib"])
-                .status()
-                .unwrap();
-            assert!(ok.success());
+        for fmu in FMUS {
+            let so = profile_dir.join(format!("lib{}.so", fmu.model_identifier));
+            if !so.exists() {
+                let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+                let ok = Command::new(cargo)
+                    .current_dir(generate::root())
+                    .env("CARGO_TARGET_DIR", target)
+                    .args(["build", "-p", fmu.package, "--lib"])
+                    .status()
+                    .unwrap();
+                assert!(ok.success());
+            }
+            check_shared_object(&so).unwrap();
         }
-        check_shared_object(&so).unwrap();
     }
 }
