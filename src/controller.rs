@@ -623,7 +623,7 @@ impl<const N: usize> Controller<N> {
         };
         let step = StepResult {
             qd: SVector::zeros(),
-            ee_des: self.reference(t0, inputs.pitch_meas).0,
+            ee_des: self.reference(t0).0,
             delta,
             flags: Flags::default(),
         };
@@ -697,7 +697,7 @@ impl<const N: usize> Controller<N> {
     }
 
     /// The desired EE position and velocity at `t`, in the trajectory's frame.
-    fn reference(&self, t: f64, _pitch: f64) -> (Vector2<f64>, Vector2<f64>) {
+    fn reference(&self, t: f64) -> (Vector2<f64>, Vector2<f64>) {
         match self.source {
             TrajectorySource::Internal => {
                 let s = self.trajectory.sample(t);
@@ -770,9 +770,9 @@ impl<const N: usize> Controller<N> {
         // time: kept, not sampled again).
         let pos_now = match self.last_reference {
             (t_kept, pos) if t_kept == t && self.source == TrajectorySource::Internal => pos,
-            _ => self.reference(t, pitch).0,
+            _ => self.reference(t).0,
         };
-        let (pos_d, vel_ref) = self.reference(t1, pitch);
+        let (pos_d, vel_ref) = self.reference(t1);
         self.last_reference = (t1, pos_d);
         let vel_d = match self.source {
             TrajectorySource::Internal => (pos_d - pos_now) * (1.0 / dt),

@@ -55,8 +55,19 @@ pub enum PlantError {
     #[error("plant step h = {0} s must be positive and finite")]
     BadStep(f64),
     /// The step needs more than [`MAX_SUBSTEPS`] internal steps; the plant is unchanged.
-    #[error("plant step h = {0} s needs more than MAX_SUBSTEPS internal steps")]
-    TooManySubsteps(f64),
+    #[error(
+        "step size `h` = {h} s needs {substeps} internal steps of {internal_step} s, more than the {max} one call may take: use shorter communication steps"
+    )]
+    TooManySubsteps {
+        /// The step \[s\].
+        h: f64,
+        /// The configured internal step \[s\].
+        internal_step: f64,
+        /// The internal steps it would need.
+        substeps: f64,
+        /// [`MAX_SUBSTEPS`].
+        max: usize,
+    },
     /// The floater's mass matrix is not positive definite (degenerate parameters).
     #[error("the floater's mass matrix is not positive definite")]
     Singular,

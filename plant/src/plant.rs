@@ -326,7 +326,12 @@ impl Plant {
         // The small shrink keeps h = k * internal_step at k sub-steps despite rounding.
         let n = (h / self.internal_step * (1.0 - 1e-12)).ceil().max(1.0);
         if n > MAX_SUBSTEPS as f64 {
-            return Err(PlantError::TooManySubsteps(h));
+            return Err(PlantError::TooManySubsteps {
+                h,
+                internal_step: self.internal_step,
+                substeps: n,
+                max: MAX_SUBSTEPS,
+            });
         }
         let n = n as usize;
         let dt = h / n as f64;

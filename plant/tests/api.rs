@@ -37,9 +37,14 @@ fn bad_inputs_and_steps_are_refused_with_the_plant_unchanged() {
         ));
     }
     let too_long = 1e-3 * (MAX_SUBSTEPS as f64 + 1.0);
-    assert_eq!(
-        plant.step(&inputs, too_long),
-        Err(PlantError::TooManySubsteps(too_long))
+    let err = plant.step(&inputs, too_long).unwrap_err();
+    assert!(
+        matches!(err, PlantError::TooManySubsteps { h, .. } if h == too_long),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().contains("use shorter communication steps"),
+        "{err}"
     );
     assert_eq!(plant.state(), before.state());
     assert_eq!(plant.outputs(), before.outputs());

@@ -102,16 +102,9 @@ pub fn q_meas_start(config: &Config) -> [f64; 3] {
     start_configuration(config).unwrap_or(DEFAULT_Q0)
 }
 
-/// One Real parameter: an accessor pair into [`Parameters`].
-pub struct Param {
-    pub name: &'static str,
-    pub unit: &'static str,
-    /// The config path, as [`uvms_zmp::config::ConfigError`] names it.
-    pub path: &'static str,
-    pub description: &'static str,
-    pub get: fn(&Parameters) -> f64,
-    pub set: fn(&mut Parameters, f64),
-}
+/// One Real parameter: an accessor pair into [`Parameters`]; its `path` is the config path, as
+/// [`uvms_zmp::config::ConfigError`] names it.
+pub type Param = fmi2_export::RealParam<Parameters>;
 
 /// A parameter that is a plain `f64` field of [`Config`].
 macro_rules! param {

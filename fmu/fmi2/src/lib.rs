@@ -22,6 +22,7 @@ pub mod ffi;
 pub mod instance;
 pub mod logging;
 pub mod model;
+pub mod param;
 pub mod resources;
 pub mod state_blob;
 pub mod state_machine;
@@ -29,6 +30,7 @@ pub mod xml;
 
 pub use logging::{Category, Logger};
 pub use model::*;
+pub use param::RealParam;
 pub use state_blob::{StateError, StateReader, StateWriter};
 
 /// Path of the exports file relative to this crate's root, for tools (cbindgen in xtask).

@@ -254,21 +254,12 @@ impl Model for FloaterPlant {
         let Some(r) = self.running.as_mut() else {
             return Err("the plant was not initialized".into());
         };
-        // The plant refuses such a step too, but this message says what to do (and is the
-        // controller FMU's).
-        let internal = self.params.plant.internal_step;
-        let n = (h / internal * (1.0 - 1e-12)).ceil().max(1.0);
-        if n > MAX_SUBSTEPS as f64 {
-            return Err(format!(
-                "step size `h` = {h} s needs {n} internal steps of {internal} s, more than the \
-                 {MAX_SUBSTEPS} one call may take: use shorter communication steps"
-            ));
-        }
         let inputs = PlantInputs {
             q_cmd: self.q_cmd,
             ..PlantInputs::default()
         };
-        // The plant is unchanged when it refuses a step (or diverges in it).
+        // The plant is unchanged when it refuses a step (too long: the message says what to do)
+        // or diverges in it.
         r.plant.step(&inputs, h).map_err(|e| describe(&e))?;
         r.publish();
         Ok(StepEnd::Continue)

@@ -41,7 +41,7 @@ pub const VR_PARAM_BASE: u32 = 200;
 /// The start values of `q_init_1..3` (and of `q_cmd_1..3`) \[rad\]: the start configuration of
 /// the controller's Section IV run (`UvmsZmpController`'s `q_meas` start values; a test pins
 /// them), so that the two FMUs connect at rest without setting anything.
-pub const Q_INIT_DEFAULT: [f64; N_JOINTS] = [0.1375, -1.429283110697596, 2.2885074460962604];
+pub const Q_INIT_DEFAULT: [f64; N_JOINTS] = uvms_zmp::config::DEFAULT_Q0;
 
 /// What the FMU's parameters set: the plant's parameters and the initial joint angles.
 #[derive(Clone, Debug, PartialEq)]
@@ -63,18 +63,10 @@ impl Parameters {
     }
 }
 
-/// One Real parameter: an accessor pair into [`Parameters`].
-#[derive(Clone, Copy)]
-pub struct Param {
-    pub name: &'static str,
-    pub unit: &'static str,
-    /// The field path, as [`uvms_plant::PlantError::Invalid`] names it (`q_init[i]` for the
-    /// initial joints, which are not a plant parameter).
-    pub path: &'static str,
-    pub description: &'static str,
-    pub get: fn(&Parameters) -> f64,
-    pub set: fn(&mut Parameters, f64),
-}
+/// One Real parameter: an accessor pair into [`Parameters`]; its `path` is the field path, as
+/// [`uvms_plant::PlantError::Invalid`] names it (`q_init[i]` for the initial joints, which are
+/// not a plant parameter).
+pub type Param = fmi2_export::RealParam<Parameters>;
 
 /// A parameter that is a plain `f64` field of [`Parameters`].
 macro_rules! param {
