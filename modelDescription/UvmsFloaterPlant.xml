@@ -3,7 +3,7 @@
 <fmiModelDescription
   fmiVersion="2.0"
   modelName="UvmsFloaterPlant"
-  guid="{b1c99329-133b-a189-078f-7d13663a9c9f}"
+  guid="{eae92525-5d92-70be-0297-af2f42792e01}"
   description="Plant of the Kang et al. (2017) testbed: a floater that surges, heaves and pitches, carrying a 3-link arm driven by position-controlled servos, with hydrostatics, added mass, damping, an IMU and an optional thruster pitch-hold loop"
   author="uvms-zmp team"
   version="0.1.0"
@@ -181,270 +181,282 @@
       <Real unit="m"/>
     </ScalarVariable>
     <!-- index 24 -->
+    <ScalarVariable name="tau_1" valueReference="117" description="Torque servo 1 applies to link 1, positive towards increasing q_1 (eq. P15 of docs/plant.md)" causality="output" variability="continuous" initial="calculated">
+      <Real unit="N.m"/>
+    </ScalarVariable>
+    <!-- index 25 -->
+    <ScalarVariable name="tau_2" valueReference="118" description="Torque servo 2 applies to link 2, positive towards increasing q_2 (eq. P15 of docs/plant.md)" causality="output" variability="continuous" initial="calculated">
+      <Real unit="N.m"/>
+    </ScalarVariable>
+    <!-- index 26 -->
+    <ScalarVariable name="tau_3" valueReference="119" description="Torque servo 3 applies to link 3, positive towards increasing q_3 (eq. P15 of docs/plant.md)" causality="output" variability="continuous" initial="calculated">
+      <Real unit="N.m"/>
+    </ScalarVariable>
+    <!-- index 27 -->
     <ScalarVariable name="quantise" valueReference="0" description="Servo encoders: 1 = the measured joints q_i are quantised to ticks_per_turn (default), 0 = exact" causality="parameter" variability="fixed" initial="exact">
       <Integer min="0" max="1" start="1"/>
     </ScalarVariable>
-    <!-- index 25 -->
+    <!-- index 28 -->
     <ScalarVariable name="ticks_per_turn" valueReference="1" description="Encoder resolution of every servo, ticks per turn (default 4096: Dynamixel X and MX series)" causality="parameter" variability="fixed" initial="exact">
       <Integer min="1" max="2147483647" start="4096"/>
     </ScalarVariable>
-    <!-- index 26 -->
+    <!-- index 29 -->
     <ScalarVariable name="thruster_enabled" valueReference="2" description="Thruster pitch-hold loop (a saturated PD moment on the true pitch): 0 = off (default), 1 = on" causality="parameter" variability="fixed" initial="exact">
       <Integer min="0" max="1" start="0"/>
     </ScalarVariable>
-    <!-- index 27 -->
+    <!-- index 30 -->
     <ScalarVariable name="imu_seed" valueReference="3" description="Seed of the IMU&apos;s noise generator (the same seed gives the same noise on every machine)" causality="parameter" variability="fixed" initial="exact">
       <Integer min="0" max="2147483647" start="1"/>
     </ScalarVariable>
-    <!-- index 28 -->
+    <!-- index 31 -->
     <ScalarVariable name="gravity" valueReference="200" description="Gravitational acceleration; 0 switches off weight and every hydrostatic force" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m/s2" start="9.81"/>
     </ScalarVariable>
-    <!-- index 29 -->
+    <!-- index 32 -->
     <ScalarVariable name="water_density" valueReference="201" description="Water density (default: a fresh-water tank)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg/m3" start="1000"/>
     </ScalarVariable>
-    <!-- index 30 -->
+    <!-- index 33 -->
     <ScalarVariable name="floater_length" valueReference="202" description="Floater length along body x (Table 1: 1 m); with floater_height it gives the pitch inertia of a uniform box" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="1"/>
     </ScalarVariable>
-    <!-- index 31 -->
+    <!-- index 34 -->
     <ScalarVariable name="floater_height" valueReference="203" description="Floater height along body z (Table 1: 0.2 m)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.2"/>
     </ScalarVariable>
-    <!-- index 32 -->
+    <!-- index 35 -->
     <ScalarVariable name="floater_width" valueReference="204" description="Floater width along body y (Table 1: 0.3 m)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.3"/>
     </ScalarVariable>
-    <!-- index 33 -->
+    <!-- index 36 -->
     <ScalarVariable name="floater_mass" valueReference="205" description="Floater mass in air (Table 1: 5 kg); its pitch inertia is that of a uniform box, m (L^2 + H^2) / 12" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="5"/>
     </ScalarVariable>
-    <!-- index 34 -->
+    <!-- index 37 -->
     <ScalarVariable name="floater_displacement" valueReference="206" description="Floater&apos;s displaced volume at the design waterline (heave 0, level); default: the system floats at heave 0" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m3" start="0.0085"/>
     </ScalarVariable>
-    <!-- index 35 -->
+    <!-- index 38 -->
     <ScalarVariable name="buoyancy_x" valueReference="207" description="Body x of the floater&apos;s centre of buoyancy at the design waterline: the trim. Default -0.077647: the Section V.2 trim, level at x_zmp = -110 mm; 0 is the Section IV trim, level at x_zmp = 0" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="-0.077647"/>
     </ScalarVariable>
-    <!-- index 36 -->
+    <!-- index 39 -->
     <ScalarVariable name="buoyancy_z" valueReference="208" description="Body z (down) of the floater&apos;s centre of buoyancy at the design waterline, positive below the CG" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.06824"/>
     </ScalarVariable>
-    <!-- index 37 -->
+    <!-- index 40 -->
     <ScalarVariable name="metacentric_radius" valueReference="209" description="Longitudinal metacentric radius BM = I_wp / V of the floater (0: fully submerged); the metacentre is BM - buoyancy_z above the CG" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.26094"/>
     </ScalarVariable>
-    <!-- index 38 -->
+    <!-- index 41 -->
     <ScalarVariable name="waterplane_area" valueReference="210" description="Waterplane area of the floater: heave stiffness rho g A_wp (0: fully submerged)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m2" start="0.1338"/>
     </ScalarVariable>
-    <!-- index 39 -->
+    <!-- index 42 -->
     <ScalarVariable name="added_mass_surge" valueReference="211" description="Floater&apos;s added mass in surge, body frame (estimate)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="1"/>
     </ScalarVariable>
-    <!-- index 40 -->
+    <!-- index 43 -->
     <ScalarVariable name="added_mass_heave" valueReference="212" description="Floater&apos;s added mass in heave, body frame (estimate)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="10"/>
     </ScalarVariable>
-    <!-- index 41 -->
+    <!-- index 44 -->
     <ScalarVariable name="added_inertia_pitch" valueReference="213" description="Floater&apos;s added pitch inertia about the CG (estimate)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg.m2" start="0.5"/>
     </ScalarVariable>
-    <!-- index 42 -->
+    <!-- index 45 -->
     <ScalarVariable name="linear_damping_surge" valueReference="214" description="Floater&apos;s linear damping in surge, body frame (estimate)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s/m" start="5"/>
     </ScalarVariable>
-    <!-- index 43 -->
+    <!-- index 46 -->
     <ScalarVariable name="linear_damping_heave" valueReference="215" description="Floater&apos;s linear damping in heave, body frame (estimate)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s/m" start="20"/>
     </ScalarVariable>
-    <!-- index 44 -->
+    <!-- index 47 -->
     <ScalarVariable name="linear_damping_pitch" valueReference="216" description="Floater&apos;s linear damping in pitch (estimate)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.m.s/rad" start="10"/>
     </ScalarVariable>
-    <!-- index 45 -->
+    <!-- index 48 -->
     <ScalarVariable name="quadratic_damping_surge" valueReference="217" description="Floater&apos;s quadratic damping in surge, body frame (estimate)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s2/m2" start="20"/>
     </ScalarVariable>
-    <!-- index 46 -->
+    <!-- index 49 -->
     <ScalarVariable name="quadratic_damping_heave" valueReference="218" description="Floater&apos;s quadratic damping in heave, body frame (estimate)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s2/m2" start="50"/>
     </ScalarVariable>
-    <!-- index 47 -->
+    <!-- index 50 -->
     <ScalarVariable name="quadratic_damping_pitch" valueReference="219" description="Floater&apos;s quadratic damping in pitch (estimate)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.m.s2/rad2" start="5"/>
     </ScalarVariable>
-    <!-- index 48 -->
+    <!-- index 51 -->
     <ScalarVariable name="mount_x" valueReference="220" description="Body x of joint 1 on the floater (default: under the CG)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0"/>
     </ScalarVariable>
-    <!-- index 49 -->
+    <!-- index 52 -->
     <ScalarVariable name="mount_z" valueReference="221" description="Body z (down) of joint 1 on the floater (default: the bottom face of the 0.2 m high floater)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.1"/>
     </ScalarVariable>
-    <!-- index 50 -->
+    <!-- index 53 -->
     <ScalarVariable name="link_length_1" valueReference="222" description="Link length, joint axis to the next joint axis (to the EE for link 3); Table 1: 0.3 / 0.2 / 0.18 m (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.3"/>
     </ScalarVariable>
-    <!-- index 51 -->
+    <!-- index 54 -->
     <ScalarVariable name="link_length_2" valueReference="223" description="Link length, joint axis to the next joint axis (to the EE for link 3); Table 1: 0.3 / 0.2 / 0.18 m (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.2"/>
     </ScalarVariable>
-    <!-- index 52 -->
+    <!-- index 55 -->
     <ScalarVariable name="link_length_3" valueReference="224" description="Link length, joint axis to the next joint axis (to the EE for link 3); Table 1: 0.3 / 0.2 / 0.18 m (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.18"/>
     </ScalarVariable>
-    <!-- index 53 -->
+    <!-- index 56 -->
     <ScalarVariable name="link_mass_1" valueReference="225" description="Link mass in air; Table 1: 3 / 2 / 2 kg (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="3"/>
     </ScalarVariable>
-    <!-- index 54 -->
+    <!-- index 57 -->
     <ScalarVariable name="link_mass_2" valueReference="226" description="Link mass in air; Table 1: 3 / 2 / 2 kg (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="2"/>
     </ScalarVariable>
-    <!-- index 55 -->
+    <!-- index 58 -->
     <ScalarVariable name="link_mass_3" valueReference="227" description="Link mass in air; Table 1: 3 / 2 / 2 kg (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="2"/>
     </ScalarVariable>
-    <!-- index 56 -->
+    <!-- index 59 -->
     <ScalarVariable name="link_volume_1" valueReference="228" description="Displaced volume of the link (default: the link at 2000 kg/m3, half its weight in water) (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m3" start="0.0015"/>
     </ScalarVariable>
-    <!-- index 57 -->
+    <!-- index 60 -->
     <ScalarVariable name="link_volume_2" valueReference="229" description="Displaced volume of the link (default: the link at 2000 kg/m3, half its weight in water) (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m3" start="0.001"/>
     </ScalarVariable>
-    <!-- index 58 -->
+    <!-- index 61 -->
     <ScalarVariable name="link_volume_3" valueReference="230" description="Displaced volume of the link (default: the link at 2000 kg/m3, half its weight in water) (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m3" start="0.001"/>
     </ScalarVariable>
-    <!-- index 59 -->
+    <!-- index 62 -->
     <ScalarVariable name="payload_mass" valueReference="231" description="Mass of a payload lumped at the EE" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="0"/>
     </ScalarVariable>
-    <!-- index 60 -->
+    <!-- index 63 -->
     <ScalarVariable name="payload_inertia" valueReference="232" description="Inertia of the payload about its centre" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg.m2" start="0"/>
     </ScalarVariable>
-    <!-- index 61 -->
+    <!-- index 64 -->
     <ScalarVariable name="payload_volume" valueReference="233" description="Displaced volume of the payload, its buoyancy acting at the EE" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m3" start="0"/>
     </ScalarVariable>
-    <!-- index 62 -->
+    <!-- index 65 -->
     <ScalarVariable name="servo_natural_frequency_1" valueReference="234" description="Natural frequency of the servo&apos;s position loop (default 20 rad/s, a 3 Hz loop) (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="20"/>
     </ScalarVariable>
-    <!-- index 63 -->
+    <!-- index 66 -->
     <ScalarVariable name="servo_natural_frequency_2" valueReference="235" description="Natural frequency of the servo&apos;s position loop (default 20 rad/s, a 3 Hz loop) (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="20"/>
     </ScalarVariable>
-    <!-- index 64 -->
+    <!-- index 67 -->
     <ScalarVariable name="servo_natural_frequency_3" valueReference="236" description="Natural frequency of the servo&apos;s position loop (default 20 rad/s, a 3 Hz loop) (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="20"/>
     </ScalarVariable>
-    <!-- index 65 -->
+    <!-- index 68 -->
     <ScalarVariable name="servo_damping_ratio_1" valueReference="237" description="Damping ratio of the servo&apos;s position loop (default 1: critically damped) (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="1"/>
     </ScalarVariable>
-    <!-- index 66 -->
+    <!-- index 69 -->
     <ScalarVariable name="servo_damping_ratio_2" valueReference="238" description="Damping ratio of the servo&apos;s position loop (default 1: critically damped) (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="1"/>
     </ScalarVariable>
-    <!-- index 67 -->
+    <!-- index 70 -->
     <ScalarVariable name="servo_damping_ratio_3" valueReference="239" description="Damping ratio of the servo&apos;s position loop (default 1: critically damped) (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="1"/>
     </ScalarVariable>
-    <!-- index 68 -->
+    <!-- index 71 -->
     <ScalarVariable name="servo_velocity_limit_1" valueReference="240" description="Speed limit of the servo (default 4 rad/s) (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="4"/>
     </ScalarVariable>
-    <!-- index 69 -->
+    <!-- index 72 -->
     <ScalarVariable name="servo_velocity_limit_2" valueReference="241" description="Speed limit of the servo (default 4 rad/s) (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="4"/>
     </ScalarVariable>
-    <!-- index 70 -->
+    <!-- index 73 -->
     <ScalarVariable name="servo_velocity_limit_3" valueReference="242" description="Speed limit of the servo (default 4 rad/s) (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="4"/>
     </ScalarVariable>
-    <!-- index 71 -->
+    <!-- index 74 -->
     <ScalarVariable name="servo_acceleration_limit_1" valueReference="243" description="Acceleration limit of the servo (default 20 rad/s2) (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s2" start="20"/>
     </ScalarVariable>
-    <!-- index 72 -->
+    <!-- index 75 -->
     <ScalarVariable name="servo_acceleration_limit_2" valueReference="244" description="Acceleration limit of the servo (default 20 rad/s2) (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s2" start="20"/>
     </ScalarVariable>
-    <!-- index 73 -->
+    <!-- index 76 -->
     <ScalarVariable name="servo_acceleration_limit_3" valueReference="245" description="Acceleration limit of the servo (default 20 rad/s2) (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s2" start="20"/>
     </ScalarVariable>
-    <!-- index 74 -->
+    <!-- index 77 -->
     <ScalarVariable name="servo_velocity_feedforward_1" valueReference="246" description="Share of the commanded velocity fed forward, in [0, 1]; the FMU has no velocity command input, so anything but the default 0 has no effect (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0"/>
     </ScalarVariable>
-    <!-- index 75 -->
+    <!-- index 78 -->
     <ScalarVariable name="servo_velocity_feedforward_2" valueReference="247" description="Share of the commanded velocity fed forward, in [0, 1]; the FMU has no velocity command input, so anything but the default 0 has no effect (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0"/>
     </ScalarVariable>
-    <!-- index 76 -->
+    <!-- index 79 -->
     <ScalarVariable name="servo_velocity_feedforward_3" valueReference="248" description="Share of the commanded velocity fed forward, in [0, 1]; the FMU has no velocity command input, so anything but the default 0 has no effect (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0"/>
     </ScalarVariable>
-    <!-- index 77 -->
+    <!-- index 80 -->
     <ScalarVariable name="imu_pitch_noise_std" valueReference="249" description="Standard deviation of the IMU&apos;s white pitch noise, per output sample (0: none)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="0"/>
     </ScalarVariable>
-    <!-- index 78 -->
+    <!-- index 81 -->
     <ScalarVariable name="imu_rate_noise_std" valueReference="250" description="Standard deviation of the IMU&apos;s white pitch-rate noise, per output sample (0: none)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="0"/>
     </ScalarVariable>
-    <!-- index 79 -->
+    <!-- index 82 -->
     <ScalarVariable name="imu_pitch_bias" valueReference="251" description="Fixed bias of the IMU&apos;s pitch" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="0"/>
     </ScalarVariable>
-    <!-- index 80 -->
+    <!-- index 83 -->
     <ScalarVariable name="imu_rate_bias" valueReference="252" description="Fixed bias of the IMU&apos;s pitch rate" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="0"/>
     </ScalarVariable>
-    <!-- index 81 -->
+    <!-- index 84 -->
     <ScalarVariable name="imu_pitch_bias_std" valueReference="253" description="Standard deviation of a random turn-on pitch bias, drawn once from imu_seed" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="0"/>
     </ScalarVariable>
-    <!-- index 82 -->
+    <!-- index 85 -->
     <ScalarVariable name="imu_rate_bias_std" valueReference="254" description="Standard deviation of a random turn-on pitch-rate bias, drawn once from imu_seed" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="0"/>
     </ScalarVariable>
-    <!-- index 83 -->
+    <!-- index 86 -->
     <ScalarVariable name="thruster_kp" valueReference="255" description="Proportional gain of the thruster pitch-hold loop (used when thruster_enabled = 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.m/rad" start="20"/>
     </ScalarVariable>
-    <!-- index 84 -->
+    <!-- index 87 -->
     <ScalarVariable name="thruster_kd" valueReference="256" description="Derivative gain of the thruster pitch-hold loop" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.m.s/rad" start="5"/>
     </ScalarVariable>
-    <!-- index 85 -->
+    <!-- index 88 -->
     <ScalarVariable name="thruster_max_moment" valueReference="257" description="Saturation of the thruster loop&apos;s pitch moment" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.m" start="5"/>
     </ScalarVariable>
-    <!-- index 86 -->
+    <!-- index 89 -->
     <ScalarVariable name="thruster_setpoint" valueReference="258" description="Pitch setpoint of the thruster loop, positive nose-up" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="0"/>
     </ScalarVariable>
-    <!-- index 87 -->
+    <!-- index 90 -->
     <ScalarVariable name="internal_step" valueReference="259" description="Longest internal RK4 step: a communication step is cut into equal sub-steps no longer than this, at most 100000 of them per fmi2DoStep" causality="parameter" variability="fixed" initial="exact">
       <Real unit="s" start="0.001"/>
     </ScalarVariable>
-    <!-- index 88 -->
+    <!-- index 91 -->
     <ScalarVariable name="q_init_1" valueReference="260" description="Initial angle of joint 1 (zero hanging down, positive swinging forward); the plant starts at rest in its static equilibrium for the initial joints" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="0.1375"/>
     </ScalarVariable>
-    <!-- index 89 -->
+    <!-- index 92 -->
     <ScalarVariable name="q_init_2" valueReference="261" description="Initial angle of joint 2, relative to link 1" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="-1.429283110697596"/>
     </ScalarVariable>
-    <!-- index 90 -->
+    <!-- index 93 -->
     <ScalarVariable name="q_init_3" valueReference="262" description="Initial angle of joint 3, relative to link 2" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="2.2885074460962604"/>
     </ScalarVariable>
@@ -468,6 +480,9 @@
       <Unknown index="21" dependencies="1 2 3 4 5 6"/>
       <Unknown index="22" dependencies="1 2 3 4 5 6"/>
       <Unknown index="23" dependencies="1 2 3 4 5 6"/>
+      <Unknown index="24" dependencies="1 2 3 4 5 6"/>
+      <Unknown index="25" dependencies="1 2 3 4 5 6"/>
+      <Unknown index="26" dependencies="1 2 3 4 5 6"/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="7"/>
@@ -487,6 +502,9 @@
       <Unknown index="21"/>
       <Unknown index="22"/>
       <Unknown index="23"/>
+      <Unknown index="24"/>
+      <Unknown index="25"/>
+      <Unknown index="26"/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>

@@ -371,11 +371,45 @@ pub struct ServosConfig {
     /// latency timer when it has one, else 0.
     #[serde(default)]
     pub turnaround_us: Option<f64>,
+    /// What the per-cycle read gets from every servo: `"position"` (always; it must be listed),
+    /// and, opt-in, `"velocity"` (Present Velocity, logged as `joint_<i>_velocity` \[rad/s\])
+    /// and `"current"` (Present Current, logged as `joint_<i>_current` \[A\]). Still one Sync
+    /// Read (or Fast Sync Read) a cycle: of 132/4 bytes (position), 128/8 (with velocity) or
+    /// 126/10 (with current), the longer replies counted in the bus budget. Default
+    /// `["position"]`.
+    #[serde(default = "default_present")]
+    pub present: Vec<String>,
+    /// The unit of Present Current (126) \[mA per unit\], 0.01 to 100: 2.69 on XM430/XM540
+    /// (the default); other models differ (XL430/XC430 have Present Load, 0.1 %, there: check
+    /// the model's e-Manual). Used only with `"current"` in `present`.
+    #[serde(default = "default_current_unit_ma")]
+    pub current_unit_ma: f64,
     /// One entry per joint, in the order of `[[joints]]`.
     #[serde(default)]
     pub joint: Vec<ServoJoint>,
 }
 
+/// The items of `servos.present`, in the order the control table has them.
+pub const PRESENT_ITEMS: [&str; 3] = ["current", "velocity", "position"];
+
+impl ServosConfig {
+    /// What `present` asks for, as the span of the control table one read covers (valid after
+    /// [`Config`] validation).
+    pub fn present_span(&self) -> crate::dynamixel::control_table::PresentSpan {
+        let has = |k: &str| self.present.iter().any(|p| p == k);
+        crate::dynamixel::control_table::PresentSpan {
+            velocity: has("velocity"),
+            current: has("current"),
+        }
+    }
+}
+
+fn default_present() -> Vec<String> {
+    vec!["position".into()]
+}
+fn default_current_unit_ma() -> f64 {
+    crate::dynamixel::control_table::CURRENT_UNIT_MA
+}
 fn default_servo_baud() -> u32 {
     1_000_000
 }
@@ -801,6 +835,36 @@ impl Config {
                     );
                 }
             }
+            for (i, p) in s.present.iter().enumerate() {
+                if !PRESENT_ITEMS.contains(&p.as_str()) {
+                    return err(
+                        &format!("servos.present[{i}]"),
+                        format!("must be \"position\", \"velocity\" or \"current\", got \"{p}\""),
+                    );
+                }
+                if let Some(k) = s.present[..i].iter().position(|o| o == p) {
+                    return err(
+                        &format!("servos.present[{i}]"),
+                        format!("\"{p}\" is also servos.present[{k}]"),
+                    );
+                }
+            }
+            if !s.present.iter().any(|p| p == "position") {
+                return err(
+                    "servos.present",
+                    format!(
+                        "must list \"position\" (every cycle reads it), got {:?}",
+                        s.present
+                    ),
+                );
+            }
+            let u = s.current_unit_ma;
+            if !(u.is_finite() && (0.01..=100.0).contains(&u)) {
+                return err(
+                    "servos.current_unit_ma",
+                    format!("must be 0.01 to 100 mA per unit (2.69 on XM430/XM540), got {u}"),
+                );
+            }
             if s.joint.len() != n {
                 return err(
                     "servos.joint",
@@ -1113,6 +1177,12 @@ port = "/dev/ttyUSB1"
         assert_eq!(s.latency_timer, LatencyPolicy::Refuse);
         assert_eq!(s.sysfs_root, Path::new("/sys"));
         assert_eq!((s.max_missed, s.max_crc_errors, s.crc_window), (3, 5, 100));
+        assert_eq!(s.present, ["position"]);
+        assert_eq!(
+            s.present_span(),
+            crate::dynamixel::control_table::PresentSpan::POSITION
+        );
+        assert_eq!(s.current_unit_ma, 2.69);
         assert_eq!(s.joint[0].offset_ticks, 2048);
         assert_eq!(s.joint[1].direction, -1);
         assert_eq!(s.joint[2].offset_ticks, 1000);
@@ -1132,6 +1202,36 @@ port = "/dev/ttyUSB1"
     }
 
     #[test]
+    fn present_selects_the_span_of_the_read() {
+        use crate::dynamixel::control_table::PresentSpan;
+        let with = |list: &str| {
+            let text = format!("{MINIMAL}{DEVICES}").replace(
+                "[servos]\n",
+                &format!("[servos]\npresent = {list}\ncurrent_unit_ma = 1.34\n"),
+            );
+            let s = parse(&text).unwrap().servos.unwrap();
+            assert_eq!(s.current_unit_ma, 1.34);
+            let span = s.present_span();
+            (span, span.register().address, span.register().len)
+        };
+        let span = |velocity, current| PresentSpan { velocity, current };
+        assert_eq!(with(r#"["position"]"#), (span(false, false), 132, 4));
+        assert_eq!(
+            with(r#"["position", "velocity"]"#),
+            (span(true, false), 128, 8)
+        );
+        // current without velocity: the span still starts at 126 (one contiguous read)
+        assert_eq!(
+            with(r#"["current", "position"]"#),
+            (span(false, true), 126, 10)
+        );
+        assert_eq!(
+            with(r#"["position", "velocity", "current"]"#),
+            (span(true, true), 126, 10)
+        );
+    }
+
+    #[test]
     fn device_errors_name_the_field() {
         let all = format!("{MINIMAL}{DEVICES}");
         for (from, to, want) in [
@@ -1148,6 +1248,14 @@ port = "/dev/ttyUSB1"
             ("[imu]\n", "[imu]\norientation_xdi = 0x4020\n", "x.toml: imu.orientation_xdi: must be Euler angles"),
             ("[imu]\n", "[imu]\nbaud = 1000\n", "x.toml: imu.baud: must be an Xsens rate"),
             ("[servos]\n", "[servos]\nbaudrate = 1\n", "x.toml: servos.baudrate: unknown field `baudrate`"),
+            ("[servos]\n", "[servos]\npresent = [\"position\", \"torque\"]\n", "x.toml: servos.present[1]: must be \"position\", \"velocity\" or \"current\", got \"torque\""),
+            ("[servos]\n", "[servos]\npresent = [\"position\", \"current\", \"current\"]\n", "x.toml: servos.present[2]: \"current\" is also servos.present[1]"),
+            ("[servos]\n", "[servos]\npresent = [\"velocity\"]\n", "x.toml: servos.present: must list \"position\" (every cycle reads it), got [\"velocity\"]"),
+            ("[servos]\n", "[servos]\npresent = []\n", "x.toml: servos.present: must list \"position\""),
+            ("[servos]\n", "[servos]\npresent = \"position\"\n", "x.toml: invalid type: string \"position\", expected a sequence"),
+            ("[servos]\n", "[servos]\ncurrent_unit_ma = 0\n", "x.toml: servos.current_unit_ma: must be 0.01 to 100 mA per unit (2.69 on XM430/XM540), got 0"),
+            ("[servos]\n", "[servos]\ncurrent_unit_ma = 0.00269\n", "x.toml: servos.current_unit_ma: must be 0.01 to 100"),
+            ("[servos]\n", "[servos]\ncurrent_unit_ma = nan\n", "x.toml: servos.current_unit_ma: must be 0.01 to 100"),
             ("[imu]\n", "[imu]\nsetup = \"auto\"\n", "x.toml: unknown variant `auto`"),
         ] {
             let text = all.replacen(from, to, 1);

@@ -1,7 +1,9 @@
 //! The testbed's cycle allocates nothing: a counting global allocator, counting on this thread
 //! only, sees no allocation in 50 cycles of `read` (one Sync Read or Fast Sync Read and the IMU
 //! drain) and `write` (one Sync Write) against the fakes, nor in 10 more with a servo silent
-//! (the reply timeout, a partial Fast Sync Read reply salvaged).
+//! (the reply timeout, a partial Fast Sync Read reply salvaged); with Present Position only and
+//! with Present Current, Velocity and Position (`servos.present`, the 10-byte read and its log
+//! columns).
 
 mod devices_support;
 
@@ -48,12 +50,13 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;
 
-fn cycles_allocate_nothing(read: &'static str) {
+fn cycles_allocate_nothing(read: &'static str, present: &'static str) {
     let rig = Rig::new();
     let config = rig.config(&Setup {
         read,
         timeout_ms: 10.0,
         max_missed: 1000,
+        present,
         ..Setup::default()
     });
     let mut tb = Testbed::open(&config, capture().0).unwrap();
@@ -61,7 +64,7 @@ fn cycles_allocate_nothing(read: &'static str) {
     let mut c = Command::default();
     tb.enable(&c).unwrap();
     let mut r = Reading::default();
-    let mut out = [0.0; 5];
+    let mut out = vec![0.0; tb.extra_names().len()];
     COUNT.with(|c| c.set(0));
     ON.with(|o| o.set(true));
     for k in 0..50 {
@@ -97,6 +100,8 @@ fn the_counter_counts() {
 
 #[test]
 fn the_cycle_allocates_nothing() {
-    cycles_allocate_nothing("sync");
-    cycles_allocate_nothing("fast_sync");
+    for present in [r#"["position"]"#, r#"["position", "velocity", "current"]"#] {
+        cycles_allocate_nothing("sync", present);
+        cycles_allocate_nothing("fast_sync", present);
+    }
 }

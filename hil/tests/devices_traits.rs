@@ -21,6 +21,8 @@ struct MemServos {
     torque: bool,
     fail_enable: bool,
     writes: u64,
+    /// The joint velocities [rad/s] and currents [A] it measures, if it does.
+    present: Option<([f64; 2], [f64; 2])>,
 }
 
 impl Servos for MemServos {
@@ -89,6 +91,12 @@ impl Servos for MemServos {
             late_bytes: 3,
         }
     }
+    fn velocities(&self) -> Option<&[f64]> {
+        self.present.as_ref().map(|(v, _)| &v[..])
+    }
+    fn currents(&self) -> Option<&[f64]> {
+        self.present.as_ref().map(|(_, i)| &i[..])
+    }
 }
 
 /// An IMU in memory: a fresh sample on every read, its counter counting.
@@ -136,6 +144,7 @@ fn testbed(fail_enable: bool) -> (Testbed<MemServos, MemImu>, Calls, Arc<Mutex<V
         torque: false,
         fail_enable,
         writes: 0,
+        present: None,
     };
     let imu = MemImu {
         calls: calls.clone(),
@@ -263,6 +272,7 @@ fn torque_off_check_and_no_imu() {
         torque: false,
         fail_enable: false,
         writes: 0,
+        present: None,
     };
     let mut tb = Testbed::<MemServos, MemImu>::new(servos, None, capture().0);
     assert!(tb.attitude().is_none());
@@ -302,4 +312,49 @@ fn refusals_leave_the_torque_off() {
     assert!(!tb.enable_attempted());
     assert!(take(&calls).is_empty());
     assert!(!tb.servos().torque);
+}
+
+#[test]
+fn a_family_that_measures_velocity_and_current_gets_their_columns() {
+    let calls = Calls::default();
+    let servos = MemServos {
+        calls: calls.clone(),
+        q: [0.1, -0.2],
+        torque: false,
+        fail_enable: false,
+        writes: 0,
+        present: Some(([0.5, -0.25], [-1.5, 0.75])),
+    };
+    let imu = MemImu {
+        calls: calls.clone(),
+        counter: 0,
+    };
+    let mut tb = Testbed::new(servos, Some(imu), capture().0);
+    // the columns are known before the start-up (the loop opens the log with them)
+    let names = tb.extra_names();
+    assert_eq!(
+        names,
+        [
+            "imu_age_s",
+            "imu_counter",
+            "bus_missed",
+            "bus_crc_errors",
+            "bus_late_bytes",
+            "joint_1_velocity",
+            "joint_2_velocity",
+            "joint_1_current",
+            "joint_2_current"
+        ]
+    );
+    tb.start().unwrap();
+    tb.enable(&command([0.0, 0.0])).unwrap();
+    let mut r = Reading::default();
+    tb.read(0.01, &mut r).unwrap();
+    let mut extra = [f64::NAN; 9];
+    tb.extra(&mut extra).unwrap();
+    assert_eq!(&extra[2..], &[1.0, 2.0, 3.0, 0.5, -0.25, -1.5, 0.75]);
+    // a shorter buffer takes what fits
+    let mut short = [f64::NAN; 6];
+    tb.extra(&mut short).unwrap();
+    assert_eq!(short[5], 0.5);
 }

@@ -1,7 +1,9 @@
 //! End to end against the digital twin (hil/twin, `python -m uvms_twin`): the twin started on
 //! its pseudo-terminals with a fake sysfs tree, then `uvms-hil check --ping` (reads only) and
 //! `uvms-hil run` for 2 s at 200 Hz with hil/config/twin.toml, the ports from the twin's ports
-//! file. Skipped (with a note) when the venv's python, the twin or the plant FMU is missing.
+//! file; the same run with `servos.present` reading Present Velocity and Current, the logged
+//! velocity checked against the logged position's difference quotient. Skipped (with a note)
+//! when the venv's python, the twin or the plant FMU is missing.
 
 mod devices_support;
 
@@ -272,4 +274,131 @@ fn the_twins_faults_refused_or_stopped() {
         err.contains("stop: holding the last goals, torque on"),
         "{err}"
     );
+}
+
+#[test]
+fn velocity_and_current_against_the_twin() {
+    let Some((python, plant, controller)) = prerequisites() else {
+        return;
+    };
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let (_twin, ports) = start_twin(&python, &plant, dir.path(), &[]);
+    let config = tolerant_config(dir.path());
+    let text = std::fs::read_to_string(&config).unwrap();
+    let with = text.replace(
+        "\npresent = [\"position\"] ",
+        "\npresent = [\"position\", \"velocity\", \"current\"] ",
+    );
+    assert_ne!(with, text);
+    std::fs::write(&config, with).unwrap();
+    let log = dir.path().join("present.csv");
+    let run = Command::new(env!("CARGO_BIN_EXE_uvms-hil"))
+        .arg("run")
+        .arg("--config")
+        .arg(&config)
+        .arg("--fmu")
+        .arg(&controller)
+        .arg("--ports-file")
+        .arg(&ports)
+        .arg("--log")
+        .arg(&log)
+        .args(["--duration", "2"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&run.stdout);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(0), "{out}{err}");
+    assert!(
+        err.contains(
+            "bus budget: 3 servos, Fast Sync Read of Present Current..Present Position (126, 10 bytes) + Sync Write: 96 bytes per cycle"
+        ),
+        "{err}"
+    );
+    assert!(out.contains("ending: finished"), "{out}");
+
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("{name} in {header:?}"))
+    };
+    let missed = col("bus_missed");
+    assert!(rows.len() > 300, "{} rows", rows.len());
+
+    // The twin steps its plant once per Sync Write of Goal Position (lock-step, --step 0.005),
+    // and every row is one read then one write: consecutive rows are h = 5 ms of plant time
+    // apart whatever the runner's wall clock did (an overrun skips deadlines, not steps).
+    //
+    // Over a window of m rows, the position's difference quotient (q_{k+m} - q_k) / (m h)
+    // and the trapezoidal mean of the logged velocities differ by at most:
+    // - the trapezoid's error: per step |integral - trapezoid| <= a_max h^2 / 4 for a rate
+    //   whose derivative is within a_max (the plant's servo clamps its acceleration to
+    //   servo_acceleration_limit = 20 rad/s^2), so a_max h / 4 = 0.025 rad/s on the mean;
+    // - Present Velocity's rounding to 0.229 rpm = 0.0240 rad/s: 0.012 rad/s;
+    // - Present Position's rounding to 1 tick = 2 pi / 4096 = 1.53 mrad, half at each end:
+    //   1 tick / (m h) = 0.0153 rad/s at m = 20.
+    // That is 0.052 rad/s; 0.06 is the bound. A twin without the velocity (0), a runner that
+    // drops the direction or reads the wrong bytes, or one plant step per row too many or too
+    // few breaks it by far more while the arm moves (up to 4 rad/s).
+    const H: f64 = 0.005;
+    const M: usize = 20;
+    const BOUND: f64 = 0.06;
+    let mut compared = 0;
+    let mut fastest: f64 = 0.0;
+    for j in 1..=3 {
+        let (q, qd, amps) = (
+            col(&format!("q_meas_{j}")),
+            col(&format!("joint_{j}_velocity")),
+            col(&format!("joint_{j}_current")),
+        );
+        let mut nonzero = 0;
+        for r in &rows {
+            assert!(r[qd].is_finite(), "{r:?}");
+            // The twin's Present Current is the plant's tau_j over the torque constant, in
+            // units of 2.69 mA: the runner's amperes are whole units, and the arm holding
+            // itself in water against gravity and buoyancy needs a torque at joints 1 and 2
+            let units = r[amps] / 2.69e-3;
+            assert!(
+                r[amps].is_finite() && (units - units.round()).abs() < 1e-6,
+                "joint {j}: {} A is not a whole number of 2.69 mA units",
+                r[amps]
+            );
+            nonzero += usize::from(r[amps] != 0.0);
+        }
+        if j < 3 {
+            assert!(
+                nonzero > rows.len() / 2,
+                "joint {j}: {nonzero} of {} rows with a current",
+                rows.len()
+            );
+        }
+        for k in 1..rows.len() - M {
+            // every reply of the window fresh (a missed one keeps the last values)
+            if rows[k + M][missed] != rows[k - 1][missed] {
+                continue;
+            }
+            let dq = (rows[k + M][q] - rows[k][q]) / (M as f64 * H);
+            let trapezoid = (0.5 * rows[k][qd]
+                + rows[k + 1..k + M].iter().map(|r| r[qd]).sum::<f64>()
+                + 0.5 * rows[k + M][qd])
+                / M as f64;
+            assert!(
+                (dq - trapezoid).abs() <= BOUND,
+                "joint {j}, rows {k}..{}: position difference {dq} rad/s, logged velocity {trapezoid} rad/s",
+                k + M
+            );
+            compared += 1;
+            fastest = fastest.max(trapezoid.abs());
+        }
+    }
+    assert!(compared > 3 * 200, "{compared} windows compared");
+    // the controller moves the arm in these 2 s: the comparison is not of zeros
+    assert!(fastest > 0.2, "the fastest joint {fastest} rad/s");
 }

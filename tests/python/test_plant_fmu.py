@@ -24,7 +24,7 @@ REAL_OUTPUTS = {"q_1": 100, "q_2": 101, "q_3": 102, "qd_1": 103, "qd_2": 104, "q
                 "pitch": 106, "pitch_rate": 107, "surge_x": 108, "heave_z": 109,
                 "ee_x_earth": 110, "ee_z_earth": 111, "manipulator_pitch_moment": 112,
                 "thruster_pitch_moment": 113, "x_zmp": 114, "pitch_true": 115,
-                "x_zmp_true": 116}
+                "x_zmp_true": 116, "tau_1": 117, "tau_2": 118, "tau_3": 119}
 INTEGER_PARAMETERS = {"quantise": (0, 1), "ticks_per_turn": (1, 4096),
                       "thruster_enabled": (2, 0), "imu_seed": (3, 1)}  # vr, start
 

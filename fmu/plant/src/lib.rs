@@ -171,6 +171,7 @@ impl FloaterPlant {
             VR_X_ZMP => o.x_zmp,
             VR_PITCH_TRUE => r.plant.state().position[uvms_plant::dynamics::PITCH],
             VR_X_ZMP_TRUE => r.plant.true_x_zmp(),
+            117..=119 => o.joint_torque[(vr - 117) as usize],
             _ => f64::NAN,
         }
     }

@@ -16,7 +16,7 @@ pub const VR_Q_CMD: [u32; N_JOINTS] = [0, 1, 2];
 /// Value references of the servo velocity commands `qd_cmd_1..3` (feed-forward).
 pub const VR_QD_CMD: [u32; N_JOINTS] = [3, 4, 5];
 
-/// Real outputs, value references 100..=116.
+/// Real outputs, value references 100..=119.
 pub const VR_Q: [u32; N_JOINTS] = [100, 101, 102];
 pub const VR_QD: [u32; N_JOINTS] = [103, 104, 105];
 pub const VR_PITCH: u32 = 106;
@@ -30,8 +30,10 @@ pub const VR_THRUSTER_PITCH_MOMENT: u32 = 113;
 pub const VR_X_ZMP: u32 = 114;
 pub const VR_PITCH_TRUE: u32 = 115;
 pub const VR_X_ZMP_TRUE: u32 = 116;
+/// Value references of the joint torques `tau_1..3`.
+pub const VR_TAU: [u32; N_JOINTS] = [117, 118, 119];
 /// The Real outputs are exactly `VR_Q[0]..=VR_REAL_OUTPUT_LAST`.
-pub const VR_REAL_OUTPUT_LAST: u32 = VR_X_ZMP_TRUE;
+pub const VR_REAL_OUTPUT_LAST: u32 = VR_TAU[N_JOINTS - 1];
 
 /// Integer parameters: `INT_PARAMS\[i\]` has value reference `i`.
 pub const VR_QUANTISE: u32 = 0;
@@ -729,6 +731,18 @@ pub fn variables(defaults: &Parameters) -> Vec<Variable> {
         "m",
         "Quasi-static ZMP of the true joint angles at the true pitch (x_zmp without quantisation and IMU errors)",
     ));
+    for i in 0..N_JOINTS {
+        v.push(out(
+            ["tau_1", "tau_2", "tau_3"][i],
+            VR_TAU[i],
+            "N.m",
+            [
+                "Torque servo 1 applies to link 1, positive towards increasing q_1 (eq. P15 of docs/plant.md)",
+                "Torque servo 2 applies to link 2, positive towards increasing q_2 (eq. P15 of docs/plant.md)",
+                "Torque servo 3 applies to link 3, positive towards increasing q_3 (eq. P15 of docs/plant.md)",
+            ][i],
+        ));
+    }
 
     for (i, p) in INT_PARAMS.iter().enumerate() {
         v.push(Variable::integer_parameter(

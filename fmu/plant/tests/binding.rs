@@ -146,6 +146,9 @@ fn outputs_equal_the_plant_with_its_own_imu() {
             o.x_zmp,
             plant.state().position[uvms_plant::dynamics::PITCH],
             plant.true_x_zmp(),
+            o.joint_torque[0],
+            o.joint_torque[1],
+            o.joint_torque[2],
         ];
         assert_eq!(fmu.as_slice(), &direct, "step {k}");
     }

@@ -11,7 +11,11 @@
 //! - [`Servos::enable`]: one Sync Write of the first goals, then Torque Enable = 1 on every
 //!   servo, confirmed; on a failure the torque is switched off again.
 //! - Per cycle: one Sync Read / Fast Sync Read of Present Position, one Sync Write of Goal
-//!   Position ([`ServoBus::read_positions`], [`ServoBus::write_goals`]).
+//!   Position ([`ServoBus::read_positions`], [`ServoBus::write_goals`]). With `servos.present`
+//!   asking for velocity and/or current the read is the longer span down to Present Velocity
+//!   (128, 8 bytes) or Present Current (126, 10 bytes), still one transaction, its replies
+//!   counted in the bus budget; the joints' velocities \[rad/s\] and currents \[A\] are
+//!   [`Servos::velocities`] and [`Servos::currents`].
 //! - The stops: the last goals sent again ([`Servos::hold`]), or the torque off by one Sync
 //!   Write and one confirmed Write per servo ([`Servos::torque_off`]).
 
@@ -20,7 +24,7 @@ use crate::cycle::Fault;
 use crate::dynamixel::budget::{BusCycle, ReadKind};
 use crate::dynamixel::control_table::{self as ct, HardwareErrorStatus, OperatingMode};
 
-use super::servo_bus::{self, ServoBus, ServoInfo};
+use super::servo_bus::{ServoBus, ServoInfo};
 use super::{ServoCounters, Servos};
 
 /// Lowest firmware with Fast Sync Read on X430/X540 (X330: 46).
@@ -94,7 +98,7 @@ impl DynamixelServos {
             baud: self.config.baud,
             servos: n,
             write_len: usize::from(ct::GOAL_POSITION.len),
-            read_len: usize::from(servo_bus::READ_LEN),
+            read_len: usize::from(self.bus.present_register().len),
             read_kind: if self.bus.is_fast() {
                 ReadKind::FastSyncRead
             } else {
@@ -105,8 +109,15 @@ impl DynamixelServos {
         };
         let cost = cycle.cost();
         let period = 1.0 / self.rate_hz;
+        let reg = self.bus.present_register();
+        // the default read (Present Position) keeps its line as it was
+        let what = if reg == ct::PRESENT_POSITION {
+            String::new()
+        } else {
+            format!(" of {} ({}, {} bytes)", reg.name, reg.address, reg.len)
+        };
         let line = format!(
-            "{}: bus budget: {} servos, {} + Sync Write: {} bytes per cycle at {} bps = {:.0} us on the wire + {:.0} us Return Delay Time + {:.0} us host turnaround = {:.0} us of the {:.0} us period at {} Hz ({:.0}%, allowed {:.0}%); the bus could carry {:.0} Hz",
+            "{}: bus budget: {} servos, {}{what} + Sync Write: {} bytes per cycle at {} bps = {:.0} us on the wire + {:.0} us Return Delay Time + {:.0} us host turnaround = {:.0} us of the {:.0} us period at {} Hz ({:.0}%, allowed {:.0}%); the bus could carry {:.0} Hz",
             self.bus.label(),
             n,
             self.read_kind_name(),
@@ -130,7 +141,12 @@ impl DynamixelServos {
                 Fault::new(
                     self.bus.label().to_string(),
                     format!(
-                        "{e}: lower loop.rate_hz, raise servos.baud, set Return Delay Time to 0, or lower the adapter's latency timer"
+                        "{e}: lower loop.rate_hz, raise servos.baud, set Return Delay Time to 0, lower the adapter's latency timer{}",
+                        if reg == ct::PRESENT_POSITION {
+                            ""
+                        } else {
+                            ", or read less (servos.present)"
+                        }
                     ),
                 )
             })
@@ -283,6 +299,16 @@ impl Servos for DynamixelServos {
 
     fn read_positions(&mut self, q: &mut [f64]) -> Result<(), Fault> {
         self.bus.read_positions(q)
+    }
+
+    /// Present Velocity at the joints \[rad/s\], with `"velocity"` in `servos.present`.
+    fn velocities(&self) -> Option<&[f64]> {
+        self.bus.velocities()
+    }
+
+    /// Present Current at the joints \[A\], with `"current"` in `servos.present`.
+    fn currents(&self) -> Option<&[f64]> {
+        self.bus.currents()
     }
 
     fn write_goals(&mut self, q: &[f64]) -> Result<(), Fault> {

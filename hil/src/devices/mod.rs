@@ -37,15 +37,19 @@
 //!    stop was asked for): [`Servos::enable`], for Dynamixel one Sync Write of the FMU's first
 //!    command as Goal Position, then Torque Enable = 1 on every servo, confirmed.
 //! 4. Per cycle, [`Devices::read`]: [`Servos::read_positions`] (one Sync Read / Fast Sync Read
-//!    of Present Position) and [`AttitudeSensor::read`] (a non-blocking drain of the IMU);
+//!    of Present Position, and of Present Velocity and Current when `servos.present` asks for
+//!    them) and [`AttitudeSensor::read`] (a non-blocking drain of the IMU);
 //!    [`Devices::write`]: [`Servos::write_goals`] (one Sync Write of Goal Position, every goal
 //!    checked against the joint's limits in radians and in ticks).
 //! 5. [`Devices::stop`]: `Hold` is [`Servos::hold`] (the last goals again, the torque on);
 //!    `TorqueOff` is [`Servos::torque_off`] (for Dynamixel a Sync Write, then one confirmed
 //!    Write per servo). Best effort; nothing is done before `enable`.
 //!
-//! The log's extra columns: `imu_age_s`, `imu_counter` (from the latest [`Sample`]) and
-//! `bus_missed`, `bus_crc_errors`, `bus_late_bytes` (from [`Servos::counters`]).
+//! The log's extra columns: `imu_age_s`, `imu_counter` (from the latest [`Sample`]),
+//! `bus_missed`, `bus_crc_errors`, `bus_late_bytes` (from [`Servos::counters`]), then, for a
+//! family that measures them (for Dynamixel: `servos.present`), `joint_<i>_velocity` \[rad/s\]
+//! for every joint `i = 1..n` (from [`Servos::velocities`]) and `joint_<i>_current` \[A\] (from
+//! [`Servos::currents`]), the joints numbered from 1 as `joint <i>` of `uvms-hil check`.
 //!
 //! # Adding a servo family or an IMU
 //!
@@ -117,7 +121,9 @@ pub struct ServoCounters {
 /// 6. Once, after `enable` only, a stop: [`hold`](Servos::hold) or
 ///    [`torque_off`](Servos::torque_off). Best effort: try every servo, return the first fault.
 ///
-/// [`counters`](Servos::counters) is read every cycle for the log.
+/// [`counters`](Servos::counters), [`velocities`](Servos::velocities) and
+/// [`currents`](Servos::currents) are read every cycle for the log (after the cycle's
+/// `read_positions`; no allocation, no bus traffic: they return what that read got).
 pub trait Servos {
     /// The device named in faults and in the start-up lines (`"servo bus /dev/ttyUSB0"`).
     fn label(&self) -> &str;
@@ -139,7 +145,8 @@ pub trait Servos {
     fn initial_positions(&mut self, q: &mut [f64]) -> Result<(), Fault>;
     /// `first_goals` sent, then the torque on, confirmed; undone on a failure.
     fn enable(&mut self, first_goals: &[f64]) -> Result<(), Fault>;
-    /// The cycle's positions into `q`: one group read.
+    /// The cycle's positions into `q`: one group read (which also gets the velocities and the
+    /// currents of a family that measures them).
     fn read_positions(&mut self, q: &mut [f64]) -> Result<(), Fault>;
     /// The cycle's goals: one group write, every goal checked against its joint's limits first.
     fn write_goals(&mut self, q: &[f64]) -> Result<(), Fault>;
@@ -150,6 +157,19 @@ pub trait Servos {
     /// The counters since start-up, for the log.
     fn counters(&self) -> ServoCounters {
         ServoCounters::default()
+    }
+    /// The joints' velocities \[rad/s\] as of the last group read, one per joint, for the log's
+    /// `joint_<i>_velocity` columns; `None` (the default) when the family does not measure them.
+    /// `Some` or `None` from construction on (the log's columns are fixed before the start-up);
+    /// the values before the first read are NaN.
+    fn velocities(&self) -> Option<&[f64]> {
+        None
+    }
+    /// The joints' currents \[A\] (signed, torque-producing: positive towards increasing joint
+    /// angle) as of the last group read, for the log's `joint_<i>_current` columns; as
+    /// [`velocities`](Servos::velocities) otherwise.
+    fn currents(&self) -> Option<&[f64]> {
+        None
     }
 }
 
@@ -492,8 +512,11 @@ impl<S: Servos, A: AttitudeSensor> Devices for Testbed<S, A> {
         }
     }
 
+    /// `imu_age_s`, `imu_counter`, `bus_missed`, `bus_crc_errors`, `bus_late_bytes`, then
+    /// `joint_<i>_velocity` \[rad/s\] and `joint_<i>_current` \[A\] for `i = 1..n` when the
+    /// servos measure them ([`Servos::velocities`], [`Servos::currents`]).
     fn extra_names(&self) -> Vec<String> {
-        [
+        let mut names: Vec<String> = [
             "imu_age_s",
             "imu_counter",
             "bus_missed",
@@ -501,9 +524,17 @@ impl<S: Servos, A: AttitudeSensor> Devices for Testbed<S, A> {
             "bus_late_bytes",
         ]
         .map(String::from)
-        .to_vec()
+        .to_vec();
+        if self.servos.velocities().is_some() {
+            names.extend((1..=self.n).map(|i| format!("joint_{i}_velocity")));
+        }
+        if self.servos.currents().is_some() {
+            names.extend((1..=self.n).map(|i| format!("joint_{i}_current")));
+        }
+        names
     }
 
+    /// The values of [`extra_names`](Devices::extra_names), in its order; copies only.
     fn extra(&mut self, out: &mut [f64]) -> Result<(), Fault> {
         let s = self.servos.counters();
         let values = [
@@ -513,7 +544,17 @@ impl<S: Servos, A: AttitudeSensor> Devices for Testbed<S, A> {
             s.crc_errors as f64,
             s.late_bytes as f64,
         ];
-        for (o, v) in out.iter_mut().zip(values) {
+        // n values per measured quantity, NaN for any a family left out, so that the columns
+        // stay where extra_names put them
+        fn joints(v: Option<&[f64]>, n: usize) -> impl Iterator<Item = f64> + '_ {
+            let len = if v.is_some() { n } else { 0 };
+            (0..len).map(move |i| v.and_then(|v| v.get(i).copied()).unwrap_or(f64::NAN))
+        }
+        let all = values
+            .into_iter()
+            .chain(joints(self.servos.velocities(), self.n))
+            .chain(joints(self.servos.currents(), self.n));
+        for (o, v) in out.iter_mut().zip(all) {
             *o = v;
         }
         Ok(())

@@ -3,28 +3,37 @@
 //! from every servo and one Sync Write of Goal Position to every servo. Never per-servo round
 //! trips in a cycle.
 //!
+//! With `servos.present` asking for velocity and/or current, the same one read covers the
+//! contiguous span down to Present Velocity (128, 8 bytes) or Present Current (126, 10 bytes)
+//! ([`PresentSpan`]); the joint velocities \[rad/s\] (`direction * raw * 0.229 rpm`) and
+//! currents \[A\] (`direction * raw * servos.current_unit_ma`) are kept for the log
+//! ([`ServoBus::velocities`], [`ServoBus::currents`]). Offsets do not apply to either.
+//!
 //! The per-cycle read: input left over from the cycle before (a reply that came after its
 //! deadline) is discarded, the request sent, and the replies collected until every servo has
 //! answered or the transaction's timeout (`servos.timeout_ms`) has passed; a partial Fast Sync
 //! Read reply is salvaged block by block (each block has its own CRC). A servo that did not
-//! answer keeps its last position; `servos.max_missed` misses in a row is a fault naming it. A
-//! reply with the hardware error alert is a fault naming the servo and its Hardware Error
-//! Status bits. Frames with a bad CRC are counted over the last `servos.crc_window` cycles;
-//! `servos.max_crc_errors` of them is a fault.
+//! answer keeps its last position (and velocity and current); `servos.max_missed` misses in a
+//! row is a fault naming it. A reply with the hardware error alert is a fault naming the servo
+//! and its Hardware Error Status bits. Frames with a bad CRC are counted over the last
+//! `servos.crc_window` cycles; `servos.max_crc_errors` of them is a fault.
 //!
 //! The write: every goal is checked again against its joint's limits, in radians and, after the
 //! conversion, in ticks (`ticks = offset_ticks + direction * rad * 4096 / (2 pi)`); a goal that
 //! fails is a fault and nothing is sent.
 //!
-//! Nothing here allocates per cycle: the packets, the decoder and the reply plan are fixed-size
-//! fields built at start-up.
+//! Nothing here allocates per cycle: the packets, the decoder, the reply plan (room for the
+//! longest read, 10 bytes a servo) and the velocities and currents are fixed-size fields built at
+//! start-up.
 
 use std::f64::consts::TAU;
 use std::time::{Duration, Instant};
 
 use crate::config::{JointLimits, ReadMode, ServosConfig};
 use crate::cycle::{Fault, MAX_JOINTS};
-use crate::dynamixel::control_table::{self as ct, HardwareErrorStatus, Register, TICKS_PER_TURN};
+use crate::dynamixel::control_table::{
+    self as ct, HardwareErrorStatus, PresentSpan, PresentState, Register, TICKS_PER_TURN,
+};
 use crate::dynamixel::decoder::StreamDecoder;
 use crate::dynamixel::packet;
 use crate::dynamixel::status::StatusError;
@@ -33,8 +42,11 @@ use crate::dynamixel::FrameError;
 
 use super::port::Port;
 
-/// Bytes read per servo every cycle: Present Position.
+/// Bytes read per servo every cycle with `servos.present = ["position"]` (the default): Present
+/// Position. With velocity or current the read is longer: [`ServoBus::present_register`].
 pub const READ_LEN: u16 = ct::PRESENT_POSITION.len;
+/// The most bytes per servo a cycle's read may have: Present Current..Present Position.
+pub const MAX_READ_LEN: usize = ct::PRESENT_STATE.len as usize;
 /// Max Position Limit (48) and Min Position Limit (52), 4 bytes each, read together.
 pub const POSITION_LIMITS: Register = Register {
     address: 48,
@@ -90,6 +102,19 @@ impl JointMap {
     /// The angle of a tick count.
     pub fn to_rad(&self, ticks: i32) -> f64 {
         (self.direction * (i64::from(ticks) - self.offset)) as f64 * TAU / f64::from(TICKS_PER_TURN)
+    }
+
+    /// The joint's rate \[rad/s\] of a Present Velocity (0.229 rpm units): the direction
+    /// applies, the offset does not.
+    pub fn velocity_rad_s(&self, raw: i32) -> f64 {
+        self.direction as f64 * ct::velocity_to_rad_s(raw)
+    }
+
+    /// The joint's current \[A\] of a Present Current in units of `unit_ma` mA: signed, a
+    /// torque-producing current, so the direction applies (positive: torque towards increasing
+    /// joint angle).
+    pub fn current_a(&self, raw: i16, unit_ma: f64) -> f64 {
+        self.direction as f64 * ct::current_to_amps(raw, unit_ma)
     }
 
     /// The goal in ticks for `rad`, or why it must not be sent.
@@ -183,8 +208,11 @@ pub struct ServoBus {
     joints: [JointMap; MAX_JOINTS],
     names: Vec<String>,
     fast: bool,
+    span: PresentSpan,
+    present: Register,
+    current_unit_ma: f64,
     decoder: StreamDecoder<1024>,
-    plan: SyncReadPlan<MAX_JOINTS, 4>,
+    plan: SyncReadPlan<MAX_JOINTS, MAX_READ_LEN>,
     request: [u8; 64],
     request_len: usize,
     rx: [u8; 512],
@@ -195,6 +223,8 @@ pub struct ServoBus {
     missed: [u32; MAX_JOINTS],
     miss_reason: [Miss; MAX_JOINTS],
     ticks: [i32; MAX_JOINTS],
+    qd: [f64; MAX_JOINTS],
+    amps: [f64; MAX_JOINTS],
     write_replies: [bool; MAX_JOINTS],
     crc_ring: Vec<u32>,
     crc_pos: usize,
@@ -230,7 +260,8 @@ impl ServoBus {
             ids[i] = j.id_u8();
         }
         let fast = config.read == ReadMode::FastSync;
-        let reg = ct::PRESENT_POSITION;
+        let span = config.present_span();
+        let reg = span.register();
         let plan = SyncReadPlan::new(reg.address, reg.len, &ids[..n], fast)
             .map_err(|e| Fault::new(label.clone(), e.to_string()))?;
         let mut request = [0u8; 64];
@@ -247,6 +278,9 @@ impl ServoBus {
                 .map(|i| format!("servo {} (id {})", i + 1, ids[i]))
                 .collect(),
             fast,
+            span,
+            present: reg,
+            current_unit_ma: config.current_unit_ma,
             decoder: StreamDecoder::new(),
             plan,
             request,
@@ -259,6 +293,8 @@ impl ServoBus {
             missed: [0; MAX_JOINTS],
             miss_reason: [Miss::Silent; MAX_JOINTS],
             ticks: [0; MAX_JOINTS],
+            qd: [f64::NAN; MAX_JOINTS],
+            amps: [f64::NAN; MAX_JOINTS],
             write_replies: [true; MAX_JOINTS],
             crc_ring: vec![0; config.crc_window as usize],
             crc_pos: 0,
@@ -299,6 +335,37 @@ impl ServoBus {
     /// Whether the per-cycle read is a Fast Sync Read.
     pub fn is_fast(&self) -> bool {
         self.fast
+    }
+
+    /// What the per-cycle read gets (`servos.present`).
+    pub fn present_span(&self) -> PresentSpan {
+        self.span
+    }
+
+    /// The register the per-cycle read covers: Present Position (132, 4 bytes), or down to
+    /// Present Velocity (128, 8) or Present Current (126, 10).
+    pub fn present_register(&self) -> Register {
+        self.present
+    }
+
+    /// The joints' velocities \[rad/s\] of the last read (a servo that did not answer keeps its
+    /// last one; NaN before the first), when `servos.present` asks for them.
+    pub fn velocities(&self) -> Option<&[f64]> {
+        self.span.velocity.then_some(&self.qd[..self.n])
+    }
+
+    /// The joints' currents \[A\] of the last read (as [`velocities`](Self::velocities)), when
+    /// `servos.present` asks for them.
+    pub fn currents(&self) -> Option<&[f64]> {
+        self.span.current.then_some(&self.amps[..self.n])
+    }
+
+    /// Takes the present state of the servo at `index` and converts it at the joint.
+    fn take_present(&mut self, index: usize, p: PresentState) {
+        let j = &self.joints[index];
+        self.ticks[index] = p.position;
+        self.qd[index] = j.velocity_rad_s(p.velocity);
+        self.amps[index] = j.current_a(p.current, self.current_unit_ma);
     }
 
     /// The counters.
@@ -533,10 +600,12 @@ impl ServoBus {
         }
     }
 
-    /// One Sync Read (or Fast Sync Read) of Present Position from every servo; the positions
-    /// into `q` (a servo that did not answer keeps its last one). Faults: a hardware error,
-    /// `max_missed` replies of one servo missed in a row, `max_crc_errors` CRC errors in the
-    /// window.
+    /// One Sync Read (or Fast Sync Read) of Present Position (and, as configured, Velocity and
+    /// Current: [`present_register`](Self::present_register)) from every servo; the positions
+    /// \[rad\] into `q`, the velocities and currents kept ([`velocities`](Self::velocities),
+    /// [`currents`](Self::currents)); a servo that did not answer keeps its last values.
+    /// Faults: a hardware error, `max_missed` replies of one servo missed in a row,
+    /// `max_crc_errors` CRC errors in the window.
     #[allow(clippy::needless_range_loop)] // parallel fixed arrays, by servo index
     pub fn read_positions(&mut self, q: &mut [f64]) -> Result<(), Fault> {
         let crc_before = self.stats.crc_errors;
@@ -544,20 +613,23 @@ impl ServoBus {
         let crc_now = (self.stats.crc_errors - crc_before) as u32;
         let mut alert = None;
         for i in 0..self.n {
-            match self.plan.reply_at(i) {
-                Some(r) if r.data.len() == usize::from(READ_LEN) => {
-                    self.ticks[i] =
-                        i32::from_le_bytes([r.data[0], r.data[1], r.data[2], r.data[3]]);
+            let present = self
+                .plan
+                .reply_at(i)
+                .map(|r| (r.error, self.span.decode(r.data)));
+            match present {
+                Some((error, Some(p))) => {
+                    self.take_present(i, p);
                     self.missed[i] = 0;
-                    if r.error.hardware_alert() && alert.is_none() {
+                    if error.hardware_alert() && alert.is_none() {
                         alert = Some(i);
                     }
                 }
-                Some(r) => {
+                Some((error, None)) => {
                     self.missed[i] += 1;
-                    self.miss_reason[i] = Miss::Refused(r.error);
+                    self.miss_reason[i] = Miss::Refused(error);
                     self.stats.missed += 1;
-                    if r.error.hardware_alert() && alert.is_none() {
+                    if error.hardware_alert() && alert.is_none() {
                         alert = Some(i);
                     }
                 }
@@ -676,44 +748,40 @@ impl ServoBus {
                 break;
             }
         }
+        let read = if self.fast {
+            "Fast Sync Read"
+        } else {
+            "Sync Read"
+        };
         for i in 0..self.n {
-            match self.plan.reply_at(i) {
-                Some(r) if r.error.hardware_alert() => {
+            let present = self
+                .plan
+                .reply_at(i)
+                .map(|r| (r.error, self.span.decode(r.data)));
+            match present {
+                Some((error, _)) if error.hardware_alert() => {
                     let what = self.hardware_error_text(i);
                     return Err(Fault::new(
                         self.names[i].clone(),
                         format!("hardware error: {what}"),
                     ));
                 }
-                Some(r) if r.data.len() == usize::from(READ_LEN) => {
-                    self.ticks[i] =
-                        i32::from_le_bytes([r.data[0], r.data[1], r.data[2], r.data[3]]);
+                Some((_, Some(p))) => {
+                    self.take_present(i, p);
                     q[i] = self.joints[i].to_rad(self.ticks[i]);
                 }
-                Some(r) => {
+                Some((error, None)) => {
                     return Err(Fault::new(
                         self.names[i].clone(),
-                        format!(
-                            "the {} of Present Position: {}",
-                            if self.fast {
-                                "Fast Sync Read"
-                            } else {
-                                "Sync Read"
-                            },
-                            r.error
-                        ),
+                        format!("the {read} of {}: {error}", self.present.name),
                     ))
                 }
                 None => {
                     return Err(Fault::new(
                         self.names[i].clone(),
                         format!(
-                            "no reply to the {} of Present Position (3 attempts, {} ms each)",
-                            if self.fast {
-                                "Fast Sync Read"
-                            } else {
-                                "Sync Read"
-                            },
+                            "no reply to the {read} of {} (3 attempts, {} ms each)",
+                            self.present.name,
                             self.timeout.as_secs_f64() * 1e3
                         ),
                     ))

@@ -63,12 +63,17 @@ pub const PROFILE_VELOCITY: Register = reg(112, 4, "Profile Velocity");
 pub const GOAL_POSITION: Register = reg(116, 4, "Goal Position");
 /// Moving (RAM).
 pub const MOVING: Register = reg(122, 1, "Moving");
-/// Present Current (RAM), signed 16-bit, model-dependent unit (about 2.69 mA on XM430).
+/// Present Current (RAM), signed 16-bit, model-dependent unit: [`CURRENT_UNIT_MA`] (2.69 mA)
+/// on XM430/XM540; XL430/XC430 have Present Load (0.1 % of the maximum torque) at this address
+/// instead. Positive: torque towards increasing ticks.
 pub const PRESENT_CURRENT: Register = reg(126, 2, "Present Current");
-/// Present Velocity (RAM), signed 32-bit, in units of [`VELOCITY_UNIT_RPM`].
+/// Present Velocity (RAM), signed 32-bit, in units of [`VELOCITY_UNIT_RPM`]; positive: ticks
+/// increasing.
 pub const PRESENT_VELOCITY: Register = reg(128, 4, "Present Velocity");
 /// Present Position (RAM), signed 32-bit ticks.
 pub const PRESENT_POSITION: Register = reg(132, 4, "Present Position");
+/// Present Velocity and Present Position, contiguous (128..136): one read of 8 bytes at 128.
+pub const PRESENT_VELOCITY_POSITION: Register = reg(128, 8, "Present Velocity..Present Position");
 /// Present Input Voltage (RAM), in 0.1 V.
 pub const PRESENT_INPUT_VOLTAGE: Register = reg(144, 2, "Present Input Voltage");
 /// Present Temperature (RAM), in °C.
@@ -82,6 +87,10 @@ pub const PRESENT_STATE: Register = reg(126, 10, "Present Current..Present Posit
 pub const TICKS_PER_TURN: u32 = 4096;
 /// Unit of Present/Goal Velocity: 0.229 rpm.
 pub const VELOCITY_UNIT_RPM: f64 = 0.229;
+/// Unit of Present Current on XM430 and XM540 (e-Manual, "Present Current(126)"): 2.69 mA.
+/// Other models differ (check the model's e-Manual); the runner takes it from
+/// `servos.current_unit_ma`, whose default this is.
+pub const CURRENT_UNIT_MA: f64 = 2.69;
 /// Unit of Return Delay Time: 2 µs.
 pub const RETURN_DELAY_UNIT_US: u32 = 2;
 
@@ -99,6 +108,12 @@ pub fn rad_to_ticks(rad: f64) -> i32 {
 /// Present Velocity in its raw unit → rad/s.
 pub fn velocity_to_rad_s(raw: i32) -> f64 {
     f64::from(raw) * VELOCITY_UNIT_RPM * TAU / 60.0
+}
+
+/// Present Current in its raw unit → amperes, for a unit of `unit_ma` mA (e.g.
+/// [`CURRENT_UNIT_MA`]).
+pub fn current_to_amps(raw: i16, unit_ma: f64) -> f64 {
+    f64::from(raw) * unit_ma * 1e-3
 }
 
 /// Return Delay Time register value → microseconds.
@@ -125,6 +140,77 @@ impl PresentState {
             current: i16::from_le_bytes([data[0], data[1]]),
             velocity: i32::from_le_bytes([data[2], data[3], data[4], data[5]]),
             position: i32::from_le_bytes([data[6], data[7], data[8], data[9]]),
+        })
+    }
+}
+
+/// Which of Present Current, Present Velocity and Present Position one read covers: the
+/// contiguous span from the lowest item asked for to the end of Present Position (136), so that
+/// one Sync Read (or Fast Sync Read) gets all of them. Present Position is always in it.
+///
+/// | asked for | register read |
+/// |---|---|
+/// | position | [`PRESENT_POSITION`], 132, 4 bytes |
+/// | + velocity | [`PRESENT_VELOCITY_POSITION`], 128, 8 bytes |
+/// | + current (with or without velocity) | [`PRESENT_STATE`], 126, 10 bytes |
+///
+/// ```
+/// use uvms_hil::dynamixel::control_table::{PresentSpan, PresentState};
+/// let span = PresentSpan { velocity: true, current: true };
+/// assert_eq!((span.register().address, span.register().len), (126, 10));
+/// let mut data = [0u8; 10];
+/// data[0..2].copy_from_slice(&(-12i16).to_le_bytes());
+/// data[2..6].copy_from_slice(&(-300i32).to_le_bytes());
+/// data[6..10].copy_from_slice(&2079i32.to_le_bytes());
+/// assert_eq!(
+///     span.decode(&data),
+///     Some(PresentState { current: -12, velocity: -300, position: 2079 })
+/// );
+/// ```
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub struct PresentSpan {
+    /// Present Velocity asked for.
+    pub velocity: bool,
+    /// Present Current asked for.
+    pub current: bool,
+}
+
+impl PresentSpan {
+    /// Present Position only (the runner's default).
+    pub const POSITION: PresentSpan = PresentSpan {
+        velocity: false,
+        current: false,
+    };
+
+    /// The register to read: where the span starts and how many bytes it has.
+    pub const fn register(self) -> Register {
+        if self.current {
+            PRESENT_STATE
+        } else if self.velocity {
+            PRESENT_VELOCITY_POSITION
+        } else {
+            PRESENT_POSITION
+        }
+    }
+
+    /// Decodes the bytes read at [`register`](Self::register); `None` for any other length.
+    /// What the span does not cover is 0 (Present Velocity is decoded whenever it is in the
+    /// span, asked for or not).
+    pub fn decode(self, data: &[u8]) -> Option<PresentState> {
+        let n = usize::from(self.register().len);
+        if data.len() != n {
+            return None;
+        }
+        let i32_at =
+            |i: usize| i32::from_le_bytes([data[i], data[i + 1], data[i + 2], data[i + 3]]);
+        Some(PresentState {
+            current: if n >= 10 {
+                i16::from_le_bytes([data[0], data[1]])
+            } else {
+                0
+            },
+            velocity: if n >= 8 { i32_at(n - 8) } else { 0 },
+            position: i32_at(n - 4),
         })
     }
 }

@@ -187,6 +187,8 @@ pub enum Event {
         fast: bool,
         /// Address.
         addr: u16,
+        /// Bytes per servo.
+        len: u16,
         /// IDs.
         ids: Vec<u8>,
     },
@@ -263,6 +265,12 @@ impl FakeServo {
     /// Present Position.
     pub fn present(&self) -> i32 {
         i32::from_le_bytes(self.table[132..136].try_into().unwrap())
+    }
+
+    /// Present Velocity (128, 0.229 rpm units) and Present Current (126, raw units).
+    pub fn set_velocity_current(&mut self, velocity: i32, current: i16) {
+        self.set_i32(128, velocity);
+        self.table[126..128].copy_from_slice(&current.to_le_bytes());
     }
 
     fn error_byte(&self, error: u8) -> u8 {
@@ -467,6 +475,7 @@ fn handle(st: &mut BusState, id: u8, inst: u8, p: &[u8], out: &mut Vec<u8>) {
             st.log.push(Event::SyncRead {
                 fast,
                 addr,
+                len,
                 ids: ids.clone(),
             });
             let (a, l) = (usize::from(addr), usize::from(len));
@@ -695,6 +704,10 @@ pub struct Setup {
     pub offsets: [i64; 3],
     /// Joint directions.
     pub directions: [i64; 3],
+    /// servos.present (TOML text).
+    pub present: &'static str,
+    /// servos.current_unit_ma.
+    pub current_unit_ma: f64,
 }
 
 impl Default for Setup {
@@ -714,6 +727,8 @@ impl Default for Setup {
             return_delay: "0",
             offsets: [2048; 3],
             directions: [1; 3],
+            present: r#"["position"]"#,
+            current_unit_ma: 2.69,
         }
     }
 }
@@ -760,6 +775,8 @@ timeout_ms = {timeout}
 max_missed = {missed}
 max_crc_errors = {crc}
 crc_window = {window}
+present = {present}
+current_unit_ma = {unit:?}
 "#,
             bus = bus.display(),
             read = self.read,
@@ -770,6 +787,8 @@ crc_window = {window}
             missed = self.max_missed,
             crc = self.max_crc_errors,
             window = self.crc_window,
+            present = self.present,
+            unit = self.current_unit_ma,
         );
         for i in 0..3 {
             t += &format!(

@@ -260,7 +260,7 @@ def test_sdk_results_agree_with_our_decoder(exchange):
     for b in fast:
         pos, vel, cur = exchange["fast_read"][b.id]
         assert dxl.from_le(b.data[6:10]) == pos and dxl.from_le(b.data[2:6]) == vel
-        assert dxl.from_le(b.data[0:2]) == cur == 0
+        assert dxl.from_le(b.data[0:2]) == cur  # (the raw register: tau_i over the torque constant)
     assert exchange["bulk"][3] == 0  # Hardware Error Status
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from .faults import FaultError, parse as parse_fault
 from .plant import PlantError
+from .servo import TORQUE_CONSTANT_NM_PER_A
 from .twin import LOCKSTEP, REALTIME, Config, TwinError, run
 
 REPO = Path(__file__).resolve().parents[3]
@@ -76,6 +77,13 @@ def parser() -> argparse.ArgumentParser:
                    help="bus speed, sets Baud Rate (8) (%(default)s; a PTY has no speed)")
     p.add_argument("--return-delay", type=int, default=250,
                    help="initial Return Delay Time (9), 2 us units (%(default)s, factory)")
+    p.add_argument("--torque-output", metavar="PATTERN",
+                   help="plant outputs read as the joint torques [N m] for Present Current, "
+                        "{i} the joint (1, 2, 3); default tau_{i} if the plant has it, else "
+                        "Present Current reads 0 (UvmsFloaterPlant.fmu has it: tau_1..3)")
+    p.add_argument("--torque-constant", type=float, default=TORQUE_CONSTANT_NM_PER_A,
+                   help="Present Current = torque / this [N m/A], in 2.69 mA units "
+                        "(default %(default).3f: XM430-W350, 4.1 N m at 2.3 A)")
     p.add_argument("--imu-rate", type=_imu_rate, default=100.0,
                    help="MTData2 rate [Hz] of the power-on output configuration, or 'step' "
                         "for one packet per plant step (%(default)s)")
@@ -118,7 +126,8 @@ def main(argv=None) -> int:
                  command_delay=a.command_delay, faults=a.fault,
                  plant_params=dict(a.plant_param), ports_file=a.ports_file,
                  control=a.control, sysfs_root=a.sysfs_root, log=a.log, log_imu=a.log_imu,
-                 quiet=a.quiet)
+                 quiet=a.quiet, torque_output=a.torque_output,
+                 torque_constant=a.torque_constant)
     try:
         return run(cfg)
     except (TwinError, PlantError, FaultError, OSError) as e:

@@ -101,7 +101,17 @@ class Plant:
         self.outputs = dict(zip(self.output_names, self.fmu.getReal(self._out_vr)))
 
     def joint(self, i: int):
+        """Joint i's (0-based) angle q_{i+1} [rad] and rate qd_{i+1} [rad/s]."""
         return self.outputs[f"q_{i + 1}"], self.outputs[f"qd_{i + 1}"]
+
+    def has_outputs(self, pattern: str) -> bool:
+        """Whether `pattern` (with `{i}` for the 1-based joint) names a Real output for every
+        joint."""
+        return all(pattern.format(i=i + 1) in self.outputs for i in range(JOINTS))
+
+    def output(self, pattern: str, i: int) -> float:
+        """The output `pattern` names for joint i (0-based)."""
+        return self.outputs[pattern.format(i=i + 1)]
 
     def close(self) -> None:
         if not self._freed:

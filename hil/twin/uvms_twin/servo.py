@@ -23,9 +23,15 @@ series share them. What the twin does with each item:
   in every status packet's error byte.
 - Realtime Tick (120): the plant time in ms, modulo 32768.
 - Moving (122): 1 while |Present Velocity| exceeds Moving Threshold (24).
-- Present Current (126): 0 (the plant has no current model). Present Velocity (128): the
-  plant's joint rate in 0.229 rpm units. Present Position (132): the plant's joint angle in
-  ticks. Present Input Voltage (144): 12.0 V; Present Temperature (146): 30 C.
+- Present Current (126): the joint torque over the torque constant, in 2.69 mA units
+  (XM430/XM540), direction applied, within +-Current Limit (38), when the plant FMU has a joint
+  torque output (`--torque-output`, default `tau_{i}` when the plant has it, as
+  UvmsFloaterPlant.fmu has); 0 when it has none and while the torque is off.
+  Present Velocity (128): the plant's joint rate `qd_i` in 0.229 rpm units, direction applied
+  (Homing Offset does not enter). Present Position (132): the plant's joint angle in ticks.
+  Current, velocity and position are contiguous (126..135): one Sync Read or Fast Sync Read of
+  126, 10 bytes gets all three, as the runner's `servos.present` does.
+  Present Input Voltage (144): 12.0 V; Present Temperature (146): 30 C.
 - Indirect Address / Data 1-56 (168-251, 578-661): mapped as on the real servo.
 Read-only items refuse writes (Access Error); a write that covers only part of a multi-byte
 item gets a Data Length Error; reads past the end of the table an Access Error. Everything
@@ -41,6 +47,12 @@ from . import dxl
 
 TICKS_PER_TURN = 4096
 VELOCITY_UNIT_RPM = 0.229
+# Present Current's unit on XM430/XM540 [mA] (e-Manual, Present Current(126))
+CURRENT_UNIT_MA = 2.69
+# The default torque constant [N m / A] at the output shaft: XM430-W350's stall torque over its
+# stall current at 12 V (e-Manual, Specifications: 4.1 N m, 2.3 A), 1.78 N m/A; an
+# approximation (the stall current includes the no-load current), for a plausible current.
+TORQUE_CONSTANT_NM_PER_A = 4.1 / 2.3
 TABLE_SIZE = 662
 
 EEPROM, RAM = "eeprom", "ram"
@@ -134,6 +146,7 @@ MODEL_NUMBER, FIRMWARE_VERSION, ID, BAUD_RATE, RETURN_DELAY_TIME = 0, 6, 7, 8, 9
 DRIVE_MODE, OPERATING_MODE, HOMING_OFFSET, MOVING_THRESHOLD = 10, 11, 20, 24
 MAX_POSITION_LIMIT, MIN_POSITION_LIMIT, SHUTDOWN = 48, 52, 63
 TORQUE_ENABLE, STATUS_RETURN_LEVEL, REGISTERED_INSTRUCTION, HARDWARE_ERROR_STATUS = 64, 68, 69, 70
+CURRENT_LIMIT = 38
 GOAL_POSITION, REALTIME_TICK, MOVING = 116, 120, 122
 PRESENT_CURRENT, PRESENT_VELOCITY, PRESENT_POSITION = 126, 128, 132
 VELOCITY_TRAJECTORY, POSITION_TRAJECTORY = 136, 140
@@ -172,14 +185,24 @@ class JointMap:
         rpm = qd * 60.0 / (2 * math.pi)
         return self.direction * int(round(rpm / VELOCITY_UNIT_RPM))
 
+    def current_raw(self, tau: float, torque_constant: float) -> int:
+        """Present Current for a joint torque tau [N m]: tau / Kt [A] in CURRENT_UNIT_MA units,
+        signed by the direction (positive: torque towards increasing ticks)."""
+        amps = tau / torque_constant
+        return self.direction * int(round(amps * 1000.0 / CURRENT_UNIT_MA))
+
 
 class Servo:
     """One servo: its control table bytes and the rules for reading and writing them."""
 
     def __init__(self, dxl_id: int, joint: int, mapping: JointMap, model: int = 1020,
-                 firmware: int = 46, baud_code: int = 3, return_delay: int = 250):
+                 firmware: int = 46, baud_code: int = 3, return_delay: int = 250,
+                 torque_constant: float = TORQUE_CONSTANT_NM_PER_A):
+        if not (math.isfinite(torque_constant) and torque_constant > 0):
+            raise ValueError(f"torque constant {torque_constant} N m/A must be positive")
         self.joint = joint                 # 0-based plant joint index
         self.mapping = mapping
+        self.torque_constant = torque_constant  # N m / A
         self.table = bytearray(TABLE_SIZE)
         for it in ITEMS:
             self._put(it.address, it.size, it.initial)
@@ -240,13 +263,19 @@ class Servo:
             return None
         return self.mapping.to_rad(self.goal_ticks - self.get(HOMING_OFFSET, 4, True))
 
-    def update(self, q: float, qd: float, t: float) -> None:
-        """Present values from the plant's joint angle and rate at plant time t."""
+    def update(self, q: float, qd: float, t: float, tau: Optional[float] = None) -> None:
+        """Present values from the plant's joint angle [rad], rate [rad/s] and, if the plant
+        has it, joint torque [N m] at plant time t [s]. Without a torque, or with the torque
+        off, Present Current is 0."""
         ticks = self.mapping.to_ticks(q) + self.get(HOMING_OFFSET, 4, True)
         vel = self.mapping.velocity_raw(qd)
         self._put(PRESENT_POSITION, 4, ticks)
         self._put(PRESENT_VELOCITY, 4, vel)
-        self._put(PRESENT_CURRENT, 2, 0)
+        current = 0
+        if tau is not None and self.torque and math.isfinite(tau):
+            limit = self.get(CURRENT_LIMIT, 2)
+            current = max(-limit, min(limit, self.mapping.current_raw(tau, self.torque_constant)))
+        self._put(PRESENT_CURRENT, 2, current)
         self._put(POSITION_TRAJECTORY, 4, self.goal_ticks)
         self._put(REALTIME_TICK, 2, int(round(t * 1000)) % 32768)
         moving = abs(vel) > self.get(MOVING_THRESHOLD, 4)
@@ -380,6 +409,7 @@ class Servo:
             "goal_position": self.goal_ticks, "goal_written": self.goal_written,
             "present_position": self.present_ticks,
             "present_velocity": self.get(PRESENT_VELOCITY, 4, True),
+            "present_current": self.get(PRESENT_CURRENT, 2, True),
             "hardware_error_status": self.hardware_error,
             "return_delay_time": self.table[RETURN_DELAY_TIME],
             "status_return_level": self.status_return_level,

@@ -28,9 +28,12 @@ from typing import Callable, Deque, Dict, List, Optional, Sequence, Tuple
 from . import dxl, xbus
 from .faults import FaultError, Faults
 from .plant import JOINTS, Plant
-from .servo import BAUD_CODES, GOAL_POSITION, JointMap, Servo
+from .servo import BAUD_CODES, GOAL_POSITION, TORQUE_CONSTANT_NM_PER_A, JointMap, Servo
 
 LOCKSTEP, REALTIME = "lockstep", "realtime"
+# The plant outputs taken as the joint torques [N m] for Present Current when the plant FMU has
+# them (UvmsFloaterPlant.fmu has: tau_1..3, the torques its servos apply, eq. P15).
+DEFAULT_TORQUE_OUTPUT = "tau_{i}"
 
 
 @dataclass
@@ -57,6 +60,10 @@ class Config:
     log: Optional[str] = None
     log_imu: bool = False
     quiet: bool = False
+    # plant outputs ({i}: the 1-based joint) read as the joint torque [N m] for Present Current;
+    # None: DEFAULT_TORQUE_OUTPUT if the plant has it, else Present Current reads 0
+    torque_output: Optional[str] = None
+    torque_constant: float = TORQUE_CONSTANT_NM_PER_A   # N m / A
 
 
 class TwinError(RuntimeError):
@@ -316,17 +323,29 @@ class Twin:
         for i in cfg.ids:
             if not 0 <= i <= dxl.MAX_ID:
                 raise TwinError(f"servo id {i} is not in 0..{dxl.MAX_ID}")
+        if not (cfg.torque_constant > 0 and cfg.torque_constant < float("inf")):
+            raise TwinError(f"--torque-constant {cfg.torque_constant} must be positive (N m/A)")
+        if cfg.torque_output is not None and "{i}" not in cfg.torque_output:
+            raise TwinError(f"--torque-output '{cfg.torque_output}' needs {{i}} for the joint")
         self.plant = Plant(cfg.plant, cfg.step, cfg.plant_params)
         self.servos: List[Servo] = []
         try:
+            self.torque_output: Optional[str] = None
+            if cfg.torque_output is not None:
+                if not self.plant.has_outputs(cfg.torque_output):
+                    names = ", ".join(cfg.torque_output.format(i=i + 1) for i in range(JOINTS))
+                    raise TwinError(f"--torque-output: {cfg.plant} has no Real outputs {names}")
+                self.torque_output = cfg.torque_output
+            elif self.plant.has_outputs(DEFAULT_TORQUE_OUTPUT):
+                self.torque_output = DEFAULT_TORQUE_OUTPUT
             for j, dxl_id in enumerate(cfg.ids):
                 zero = _per(cfg.zero_ticks, j, "--zero-ticks", len(cfg.ids))
                 direction = _per(cfg.directions, j, "--direction", len(cfg.ids))
                 if direction not in (1, -1):
                     raise TwinError("--direction values must be 1 or -1")
                 s = Servo(dxl_id, j, JointMap(zero, direction), cfg.model, cfg.firmware,
-                          BAUD_CODES[cfg.baud], cfg.return_delay)
-                s.update(*self.plant.joint(j), self.plant.t)
+                          BAUD_CODES[cfg.baud], cfg.return_delay, cfg.torque_constant)
+                s.update(*self.plant.joint(j), self.plant.t, self.joint_torque(j))
                 s.power_up_goal()
                 self.servos.append(s)
             gravity = self.plant.start_value("gravity") if "gravity" in self.plant.vars else 9.81
@@ -542,10 +561,16 @@ class Twin:
         self.plant.step()
         t = self.plant.t
         for s in self.servos:
-            s.update(*self.plant.joint(s.joint), t)
+            s.update(*self.plant.joint(s.joint), t, self.joint_torque(s.joint))
         self._last_step_wall = time.monotonic()
         self._apply_timed_faults()
         self._imu_after_step()
+
+    def joint_torque(self, j: int) -> Optional[float]:
+        """Joint j's (0-based) torque [N m] from the plant, or None when it has none."""
+        if self.torque_output is None:
+            return None
+        return self.plant.output(self.torque_output, j)
 
     def _realtime_steps(self, now: float) -> None:
         n = 0
@@ -936,6 +961,7 @@ class Twin:
             "outputs": dict(self.plant.outputs),
             "commands": list(self.plant.commands),
             "servos": [s.summary() for s in self.servos],
+            "torque_output": self.torque_output, "torque_constant": self.cfg.torque_constant,
             "imu": self.imu.summary(),
             "faults": self.faults.describe(),
             "counters": dict(self.counters),
