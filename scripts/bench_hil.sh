@@ -5,9 +5,10 @@
 #      plant step per Sync Write, --command-delay 1, an IMU sample per step; the runner's config
 #      derived from hil/config/twin.toml with the test's replacements, duration 60 s): the
 #      runner's summary (cycles, overruns = missed deadlines, wake-up jitter p50/p99/max, the
-#      loop's CPU per cycle) and the whole process's CPU time per cycle;
+#      runner's own time per cycle with the device system calls excluded, the system calls a
+#      cycle and their time) and the whole process's CPU time per cycle;
 #   2. `uvms-hil sil --config hil/config/sil.toml` (the Section IV RR run, 6 s at 1 kHz as fast
-#      as possible) 10 times: the real-time factor's median and range.
+#      as possible) 10 times: the real-time factor's median and range, the cycle's mean.
 # Prints the machine (nproc, load, CPU model) first. Writes only into cargo's target directory
 # (target/, or $CARGO_TARGET_DIR): <target>/bench_hil/ gets the configs, the logs, the outputs
 # and results.txt (the table printed at the end).
@@ -156,27 +157,35 @@ for rate in (1000, 200):
     print(f"run {rate} Hz, {simulated} s simulated: exit {rc}, cycles {cycles:.0f}, "
           f"overruns (missed deadlines) {overruns:.0f}, "
           + (f"jitter p50 {jit[1]} us, p99 {jit[2]} us, max {jit[3]} us" if jit else "no jitter line"))
-    cpu = re.search(r"runner CPU per cycle.*?mean ([\d.]+) us  p99 ([\d.]+) us  max ([\d.]+) us; "
-                    r"of it, user ([\d.]+) us and system calls ([\d.]+) us", text)
-    if cpu:
-        print(f"  loop CPU per cycle (thread, I/O waits excluded): mean {cpu[1]} us, p99 {cpu[2]} us, "
-              f"max {cpu[3]} us (user {cpu[4]} us, system calls {cpu[5]} us)")
+    own = re.search(r"runner own time per cycle.*?p50 ([\d.]+) us  mean ([\d.]+) us  p99 ([\d.]+) us  max ([\d.]+) us", text)
+    if own:
+        print(f"  runner own time per cycle (device system calls excluded): p50 {own[1]} us, mean {own[2]} us, "
+              f"p99 {own[3]} us, max {own[4]} us")
+    io = re.search(r"device system calls per cycle: ([\d.]+) calls, time p50 ([\d.]+) us  mean ([\d.]+) us.*?"
+                   r"user ([\d.]+) us and system ([\d.]+) us", text)
+    if io:
+        print(f"  device system calls per cycle: {io[1]}, their time p50 {io[2]} us, mean {io[3]} us (waits included); "
+              f"loop thread getrusage: user {io[4]} us, system {io[5]} us a cycle")
     if cycles:
         print(f"  process CPU per cycle (user+sys over the whole run, start-up included): "
               f"{(user + sys_) / cycles * 1e6:.1f} us (user {user / cycles * 1e6:.1f}, sys {sys_ / cycles * 1e6:.1f})")
     bus = re.search(r"servo bus: .*", text)
     if bus:
         print(f"  {bus[0]}")
-rtf, wall = [], []
+rtf, wall, own = [], [], []
 for i in range(1, runs + 1):
     t = (out / f"sil_{i}.stdout").read_text()
     r, w = num(r"\(([\d.]+)x real time\)", t), num(r"s in ([\d.]+) s wall", t)
     if r is not None:
         rtf.append(r)
         wall.append(w)
+        o = num(r"runner own time per cycle.*?mean ([\d.]+) us", t)
+        if o is not None:
+            own.append(o)
 if rtf:
     print(f"sil 6 s at 1 kHz, {len(rtf)} runs: real-time factor median {statistics.median(rtf):.1f}x, "
           f"range {min(rtf):.1f}-{max(rtf):.1f}x; wall median {statistics.median(wall) * 1e3:.0f} ms, "
-          f"range {min(wall) * 1e3:.0f}-{max(wall) * 1e3:.0f} ms")
+          f"range {min(wall) * 1e3:.0f}-{max(wall) * 1e3:.0f} ms"
+          + (f"; cycle mean {min(own):.2f}-{max(own):.2f} us" if own else ""))
 EOF
 exit "$failed"

@@ -8,21 +8,31 @@
 //! 3. **check**: every command finite and inside its joint's limits, or a fault: a command
 //!    that fails the check is never written;
 //! 4. **write**: the commands to the devices;
-//! 5. **log**: one CSV row, written (one `write(2)`) before the next cycle starts.
+//! 5. **log**: one binary record into the memory-mapped log ([`crate::cycle_log`]), stored
+//!    before the next cycle starts; the CSV is written from it when the loop ends.
 //!
 //! Real time: absolute deadlines on CLOCK_MONOTONIC (`clock_nanosleep` with TIMER_ABSTIME), so
 //! that the error does not accumulate; a cycle that ends after the next deadline is an
 //! overrun: it is counted, the missed deadlines are skipped, and the FMU's next step covers the
 //! time skipped. Nothing in a cycle allocates: the buffers are sized at start-up.
+//!
+//! Timing, per cycle: the wake-up jitter, the read/step/write durations, the time in the
+//! devices' system calls ([`crate::io_meter`]) and the runner's own time, which is the cycle's
+//! wall time from the wake-up to the stored record minus those system calls. The own time is
+//! what the runner's code costs (decoding, the FMU, the checks, encoding, the log); it counts a
+//! preemption by another process too, so its median is the figure to read.
 
 use std::fmt::Write as _;
 use std::io::Write as _;
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::config::{Config, OnFault, ParamValue};
+use crate::cycle_log::{self, CycleLog};
 use crate::fmu_host::{Causality, Fmu, Instance, ValueReference, VariableType};
+use crate::io_meter::{self, monotonic_ns};
 
 /// Most joints a configuration may have (the buffers are fixed arrays).
 pub const MAX_JOINTS: usize = 8;
@@ -367,8 +377,9 @@ impl Live {
     }
 }
 
-/// A histogram of durations in 1 µs bins up to 100 ms (the percentiles without storing every
-/// sample).
+/// A histogram of durations \[ns\] in log-linear bins: exact below 128 ns, then 128 bins per
+/// power of two, so a quantile is within 1/128 (0.8 %) of the true value at any size, from a
+/// 2 µs cycle to a 100 ms stall, in 60 KB allocated once.
 pub struct Histogram {
     bins: Vec<u64>,
     count: u64,
@@ -377,28 +388,49 @@ pub struct Histogram {
 }
 
 impl Histogram {
-    const BINS: usize = 100_000;
+    const SUB: u64 = 128;
+    const BINS: usize = (Self::SUB + 57 * Self::SUB) as usize;
 
     /// An empty histogram (allocated here, not per sample).
     pub fn new() -> Self {
         Histogram {
-            bins: vec![0; Self::BINS + 1],
+            bins: vec![0; Self::BINS],
             count: 0,
             max_ns: 0,
             sum_ns: 0,
         }
     }
 
+    /// The bin of `ns`.
+    fn bin(ns: u64) -> usize {
+        if ns < Self::SUB {
+            return ns as usize;
+        }
+        let e = 63 - u64::from(ns.leading_zeros()); // >= 7
+        let mantissa = ns >> (e - 7); // 128..=255
+        (Self::SUB + (e - 7) * Self::SUB + (mantissa - Self::SUB)) as usize
+    }
+
+    /// The largest value in bin `i` \[ns\].
+    fn upper(i: usize) -> u64 {
+        let i = i as u64;
+        if i < Self::SUB {
+            return i;
+        }
+        let shift = (i - Self::SUB) / Self::SUB;
+        let mantissa = Self::SUB + (i - Self::SUB) % Self::SUB;
+        ((mantissa + 1) << shift).wrapping_sub(1) // the last bin ends at u64::MAX
+    }
+
     /// Adds one duration.
     pub fn add(&mut self, ns: u64) {
-        let i = ((ns / 1000) as usize).min(Self::BINS);
-        self.bins[i] += 1;
+        self.bins[Self::bin(ns)] += 1;
         self.count += 1;
         self.max_ns = self.max_ns.max(ns);
         self.sum_ns += u128::from(ns);
     }
 
-    /// The `p`-quantile (0..=1) to the bin's upper edge \[s\].
+    /// The `p`-quantile (0..=1): the upper edge of its bin, at most the largest value \[s\].
     pub fn quantile(&self, p: f64) -> f64 {
         if self.count == 0 {
             return 0.0;
@@ -408,11 +440,7 @@ impl Histogram {
         for (i, &c) in self.bins.iter().enumerate() {
             seen += c;
             if seen >= want {
-                return if i == Self::BINS {
-                    self.max_ns as f64 * 1e-9
-                } else {
-                    ((i + 1) as f64 * 1e-6).min(self.max_ns as f64 * 1e-9)
-                };
+                return Self::upper(i).min(self.max_ns) as f64 * 1e-9;
             }
         }
         self.max_ns as f64 * 1e-9
@@ -475,12 +503,18 @@ pub struct Summary {
     /// The devices' extra values after the last cycle, by name (the servo bus's missed replies
     /// and CRC errors, for example: the retries of the run).
     pub devices: Vec<(String, f64)>,
-    /// The loop's own CPU time per cycle (thread CPU clock from one cycle's start to the next:
-    /// waits and sleeps excluded, the system calls included), real time only.
-    pub cpu: Histogram,
-    /// The loop thread's user and system CPU time over the run \[s\] (getrusage), to split
-    /// `cpu` into the runner's own code and the kernel's work in its system calls.
+    /// The runner's own time per cycle: the wall time from the wake-up to the stored log
+    /// record, minus the devices' system calls (module doc).
+    pub own: Histogram,
+    /// The time in the devices' system calls per cycle (their waits for replies included).
+    pub io: Histogram,
+    /// The devices' system calls over the run.
+    pub io_calls: u64,
+    /// The loop thread's user and system CPU time over the run \[s\] (getrusage; the kernel
+    /// samples it at its tick, so it is an estimate).
     pub user_sys: (f64, f64),
+    /// The binary log's records and the time its conversion to CSV took \[s\].
+    pub log: (u64, f64),
 }
 
 impl Summary {
@@ -522,24 +556,34 @@ impl Summary {
             us(self.write.mean()),
             us(self.write.max())
         );
-        if self.realtime {
-            let per = |x: f64| {
-                if self.cycles > 0 {
-                    us(x) / self.cycles as f64
-                } else {
-                    0.0
-                }
-            };
-            let _ = writeln!(
-                out,
-                "runner CPU per cycle (I/O waits and the sleep excluded): mean {:.2} us  p99 {:.1} us  max {:.1} us; the loop thread over the whole run: user {:.2} us and system {:.2} us a cycle (getrusage, sampled by the kernel tick: an estimate)",
-                us(self.cpu.mean()),
-                us(self.cpu.quantile(0.99)),
-                us(self.cpu.max()),
-                per(self.user_sys.0),
-                per(self.user_sys.1)
-            );
-        }
+        let per = |x: f64| {
+            if self.cycles > 0 {
+                us(x) / self.cycles as f64
+            } else {
+                0.0
+            }
+        };
+        let _ = writeln!(
+            out,
+            "runner own time per cycle (device system calls excluded): p50 {:.2} us  mean {:.2} us  p99 {:.1} us  max {:.1} us",
+            us(self.own.quantile(0.5)),
+            us(self.own.mean()),
+            us(self.own.quantile(0.99)),
+            us(self.own.max())
+        );
+        let _ = writeln!(
+            out,
+            "device system calls per cycle: {:.2} calls, time p50 {:.1} us  mean {:.1} us (their waits included); the loop thread's CPU: user {:.2} us and system {:.2} us a cycle (getrusage, sampled by the kernel tick: an estimate)",
+            if self.cycles > 0 {
+                self.io_calls as f64 / self.cycles as f64
+            } else {
+                0.0
+            },
+            us(self.io.quantile(0.5)),
+            us(self.io.mean()),
+            per(self.user_sys.0),
+            per(self.user_sys.1)
+        );
         if !self.devices.is_empty() {
             let list: Vec<String> = self
                 .devices
@@ -548,6 +592,12 @@ impl Summary {
                 .collect();
             let _ = writeln!(out, "devices at the end: {}", list.join(", "));
         }
+        let _ = writeln!(
+            out,
+            "log: {} records, the CSV written from the binary log in {:.1} ms after the loop",
+            self.log.0,
+            self.log.1 * 1e3
+        );
         let _ = write!(
             out,
             "ending: {}",
@@ -587,27 +637,6 @@ pub fn realtime_setup(priority: i32) -> Vec<String> {
     warnings
 }
 
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
-/// This thread's CPU time \[ns\]: the time it ran, not the time it waited.
-fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes the timespec we own.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
-
 /// This thread's user and system CPU time so far \[s\].
 fn thread_usage() -> (f64, f64) {
     // SAFETY: an all-zero rusage is a valid value of the plain C struct getrusage fills.
@@ -640,43 +669,6 @@ fn sleep_until_ns(deadline: u64) {
     }
 }
 
-/// The per-cycle CSV log: the header at start, then one row per cycle written with one
-/// `write(2)` as the cycle ends, so that a crash or a kill loses at most the cycle in progress.
-pub struct CycleLog {
-    file: std::fs::File,
-    line: String,
-}
-
-impl CycleLog {
-    /// Creates the file and writes the header.
-    pub fn create(path: &std::path::Path, columns: &[String]) -> Result<CycleLog, Fault> {
-        let mut file = std::fs::File::create(path)
-            .map_err(|e| Fault::new("log", format!("{}: {e}", path.display())))?;
-        let header = columns.join(",") + "\n";
-        file.write_all(header.as_bytes())
-            .map_err(|e| Fault::new("log", format!("{}: {e}", path.display())))?;
-        Ok(CycleLog {
-            file,
-            line: String::with_capacity(64 * (columns.len() + 1)),
-        })
-    }
-
-    fn row(&mut self, values: &[f64]) -> Result<(), Fault> {
-        self.line.clear();
-        for (i, v) in values.iter().enumerate() {
-            if i > 0 {
-                self.line.push(',');
-            }
-            // `{}` of an f64 is the shortest text that reads back to the same number
-            let _ = write!(self.line, "{v}");
-        }
-        self.line.push('\n');
-        self.file
-            .write_all(self.line.as_bytes())
-            .map_err(|e| Fault::new("log", e.to_string()))
-    }
-}
-
 /// Everything the loop needs besides the devices.
 pub struct LoopSpec<'a> {
     /// The configuration.
@@ -698,7 +690,7 @@ pub fn run<D: Devices>(
     fmu: &Fmu,
     controller: &mut ControllerIo,
     devices: &mut D,
-    log_path: &std::path::Path,
+    log_path: &Path,
 ) -> Result<Summary, Fault> {
     let config = spec.config;
     let n = config.n_joints();
@@ -709,7 +701,7 @@ pub fn run<D: Devices>(
     let extra_names: Vec<String> = controller.extra_names().to_vec();
     let device_names = devices.extra_names();
     let mut columns: Vec<String> = [
-        "cycle", "t", "wall", "jitter", "read_s", "step_s", "write_s",
+        "cycle", "t", "h", "wall", "period", "jitter", "read_s", "step_s", "write_s",
     ]
     .map(String::from)
     .to_vec();
@@ -729,7 +721,18 @@ pub fn run<D: Devices>(
     let started = (|| {
         let cmd = controller.initialize(fmu, config, 0.0, &reading)?;
         check_command(config, &cmd)?;
-        let log = CycleLog::create(log_path, &columns)?;
+        let bin = cycle_log::binary_path(log_path);
+        if bin == log_path {
+            return Err(Fault::new(
+                "log",
+                format!(
+                    "{}: the CSV log's path must not end in .bin (that is the binary log's)",
+                    log_path.display()
+                ),
+            ));
+        }
+        let log = CycleLog::create(&bin, &columns, max_cycles)
+            .map_err(|e| Fault::new("log", e.to_string()))?;
         if spec.stop.load(Ordering::Relaxed) {
             return Err(Fault::new(
                 "runner",
@@ -764,15 +767,18 @@ pub fn run<D: Devices>(
         ending: Ending::Finished,
         realtime: spec.realtime,
         devices: Vec::new(),
-        cpu: Histogram::new(),
+        own: Histogram::new(),
+        io: Histogram::new(),
+        io_calls: 0,
         user_sys: (0.0, 0.0),
+        log: (0, 0.0),
     };
     let usage0 = thread_usage();
     let start_wall = Instant::now();
     let start_ns = monotonic_ns();
     let mut deadline_index: u64 = 0;
     let mut cycle: u64 = 0;
-    let mut cpu_mark: Option<u64> = None;
+    let mut previous_woke: Option<u64> = None;
     let ending = loop {
         if spec.stop.load(Ordering::Relaxed) {
             break Ending::Stopped;
@@ -781,11 +787,15 @@ pub fn run<D: Devices>(
             break Ending::Finished;
         }
         let deadline = start_ns + deadline_index * h_ns;
-        let woke = if spec.realtime {
+        if spec.realtime {
             sleep_until_ns(deadline);
-            monotonic_ns()
+        }
+        let cycle_start = monotonic_ns();
+        let io_start = io_meter::snapshot();
+        let woke = if spec.realtime {
+            cycle_start
         } else {
-            deadline.max(monotonic_ns())
+            deadline.max(cycle_start)
         };
         let jitter_ns = if spec.realtime {
             woke.saturating_sub(deadline)
@@ -809,16 +819,7 @@ pub fn run<D: Devices>(
         // as libcosim (and the fmpy master) compute it: the difference of the two points
         let step = (next_index * h_ns) as f64 / 1e9 - t;
 
-        // one CPU-clock reading a cycle: the loop thread's CPU time from one cycle's start to
-        // the next (its sleep does not count: a sleeping thread runs nothing)
-        if spec.realtime {
-            let now = thread_cpu_ns();
-            if let Some(before) = cpu_mark {
-                summary.cpu.add(now.saturating_sub(before));
-            }
-            cpu_mark = Some(now);
-        }
-        let t0 = monotonic_ns();
+        let t0 = cycle_start;
         if let Err(f) = devices.read(t, &mut reading) {
             break Ending::Fault(f);
         }
@@ -849,7 +850,9 @@ pub fn run<D: Devices>(
         };
         put(cycle as f64);
         put(t);
+        put(step);
         put((woke - start_ns) as f64 / 1e9);
+        put(previous_woke.map_or(0.0, |p| woke.saturating_sub(p) as f64 / 1e9));
         put(jitter_ns as f64 / 1e9);
         put((t1 - t0) as f64 / 1e9);
         put((t2 - t1) as f64 / 1e9);
@@ -871,12 +874,19 @@ pub fn run<D: Devices>(
         for &x in &dev_extra {
             put(x);
         }
-        if let Err(f) = log.row(&values) {
-            break Ending::Fault(f);
+        if let Err(e) = log.record(&values) {
+            break Ending::Fault(Fault::new("log", e.to_string()));
         }
+        let io = io_meter::snapshot().since(io_start);
+        summary
+            .own
+            .add((monotonic_ns() - cycle_start).saturating_sub(io.ns));
+        summary.io.add(io.ns);
+        summary.io_calls += io.calls;
 
         cycle += 1;
         deadline_index = next_index;
+        previous_woke = Some(woke);
         let live = &spec.live;
         live.cycles.store(cycle, Ordering::Relaxed);
         live.overruns.store(summary.overruns, Ordering::Relaxed);
@@ -887,9 +897,6 @@ pub fn run<D: Devices>(
             live.x_zmp_bits.store(extra[i].to_bits(), Ordering::Relaxed);
         }
     };
-    if let Some(before) = cpu_mark {
-        summary.cpu.add(thread_cpu_ns().saturating_sub(before)); // the last cycle's
-    }
     // every stop (a fault, a signal, the end) does what safety.on_fault says
     let stopped = devices.stop(config.safety.on_fault);
     controller.terminate();
@@ -904,10 +911,19 @@ pub fn run<D: Devices>(
         .collect();
     summary.wall = start_wall.elapsed().as_secs_f64();
     summary.t_end = (deadline_index * h_ns) as f64 / 1e9;
-    summary.ending = match (ending, stopped) {
-        (Ending::Fault(f), _) => Ending::Fault(f),
-        (_, Err(f)) => Ending::Fault(f),
-        (e, Ok(())) => e,
+    // the log: the binary file truncated to its records, then the CSV written from it
+    let t_log = Instant::now();
+    summary.log.0 = log.records();
+    let logged = log
+        .finish()
+        .and_then(|bin| cycle_log::convert(&bin, log_path))
+        .map_err(|e| Fault::new("log", e.to_string()));
+    summary.log.1 = t_log.elapsed().as_secs_f64();
+    summary.ending = match (ending, stopped, logged) {
+        (Ending::Fault(f), _, _) => Ending::Fault(f),
+        (_, Err(f), _) => Ending::Fault(f),
+        (_, _, Err(f)) => Ending::Fault(f),
+        (e, Ok(()), Ok(_)) => e,
     };
     Ok(summary)
 }
@@ -952,4 +968,44 @@ pub fn spawn_status_line(live: Arc<Live>, rate_hz: f64) -> std::thread::JoinHand
         }
         let _ = writeln!(err);
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Histogram;
+    use proptest::prelude::*;
+
+    #[test]
+    fn bins_cover_every_value_in_order() {
+        assert_eq!(Histogram::bin(u64::MAX), Histogram::BINS - 1);
+        for i in 0..Histogram::BINS {
+            assert_eq!(Histogram::bin(Histogram::upper(i)), i);
+            if i + 1 < Histogram::BINS {
+                assert_eq!(Histogram::bin(Histogram::upper(i) + 1), i + 1);
+            }
+        }
+    }
+
+    proptest! {
+        // A quantile is the true one (of the sorted samples) to within 1/128 above it, never
+        // below it, and never above the largest sample.
+        #[test]
+        fn quantile_is_within_a_bin(
+            mut v in proptest::collection::vec(0u64..200_000_000, 1..300),
+            p in 0.0f64..=1.0,
+        ) {
+            let mut h = Histogram::new();
+            for &x in &v {
+                h.add(x);
+            }
+            v.sort_unstable();
+            let k = ((p * v.len() as f64).ceil() as usize).max(1) - 1;
+            let exact = v[k] as f64 * 1e-9;
+            let q = h.quantile(p);
+            prop_assert!(q >= exact - 1e-18, "{q} < {exact}");
+            prop_assert!(q <= exact * (1.0 + 1.0 / 128.0) + 1e-18, "{q} vs {exact}");
+            prop_assert!(q <= h.max());
+            prop_assert_eq!(h.max(), *v.last().unwrap() as f64 * 1e-9);
+        }
+    }
 }

@@ -5,15 +5,19 @@
 //! - [`fmu_host`]: loads any FMI 2.0 Co-Simulation FMU (unzip, modelDescription.xml, dlopen).
 //! - [`config`]: the runner's TOML configuration, validated field by field.
 //! - [`cycle`]: the fixed-rate read -> step -> write loop over a [`cycle::Devices`] trait, its
-//!   log, timing and summary.
+//!   timing and summary.
+//! - [`cycle_log`]: the per-cycle log, binary records in a memory-mapped file, and its CSV.
+//! - [`io_meter`]: the time the loop thread spends in device system calls.
 //! - [`sil`]: the SIL mode's devices, a plant FMU in this process.
 //! - [`devices`]: the testbed's devices behind the `Servos` and `AttitudeSensor` traits: serial
 //!   ports, latency timers, the Dynamixel servo bus,
 //!   the Xsens IMU.
 pub mod config;
 pub mod cycle;
+pub mod cycle_log;
 pub mod devices;
 pub mod dynamixel;
 pub mod fmu_host;
+pub mod io_meter;
 pub mod sil;
 pub mod xsens;

@@ -28,7 +28,11 @@ use uvms_hil::sil::SilPlant;
                   hil/config/twin.toml are examples, every field documented there); paths in it are relative to \
                   its folder.\n\nExit status: 0 the run ended (duration or Ctrl-C), 1 a fault after the motion was \
                   enabled (after the safe stop, the log complete), 2 a refusal before anything moved (configuration, \
-                  FMU, a mapped variable, a port, a device check), one line naming the file, variable or port."
+                  FMU, a mapped variable, a port, a device check), one line naming the file, variable or port.\n\n\
+                  The per-cycle log: while the loop runs, binary records go to a memory-mapped file next to the \
+                  CSV path, with .bin for its extension (no formatting and no system call in a cycle; a crash loses \
+                  at most the cycle in progress); when the loop ends, however it ends, the CSV is written from it. \
+                  After a crash (a kill, a power-off of the PC), `uvms-hil log-csv FILE.bin` writes the CSV."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -50,7 +54,8 @@ enum Command {
         /// The plant FMU, instead of the configuration's sil.plant.
         #[arg(long, value_name = "FILE")]
         plant: Option<PathBuf>,
-        /// The per-cycle CSV log, instead of the configuration's log.path.
+        /// The per-cycle CSV log, instead of the configuration's log.path (the binary log goes
+        /// next to it, with .bin for its extension).
         #[arg(long, value_name = "FILE")]
         log: Option<PathBuf>,
         /// Keep real time (absolute deadlines), whatever loop.realtime says.
@@ -80,7 +85,8 @@ enum Command {
         /// The controller FMU, instead of the configuration's controller.fmu.
         #[arg(long, value_name = "FILE")]
         fmu: Option<PathBuf>,
-        /// The per-cycle CSV log, instead of the configuration's log.path.
+        /// The per-cycle CSV log, instead of the configuration's log.path (the binary log goes
+        /// next to it, with .bin for its extension).
         #[arg(long, value_name = "FILE")]
         log: Option<PathBuf>,
         /// Run this long [s], instead of loop.duration_s (absent: until Ctrl-C / SIGTERM).
@@ -122,6 +128,39 @@ enum Command {
         #[arg(long, value_name = "FILE")]
         ports_file: Option<PathBuf>,
     },
+    /// Convert a binary per-cycle log (the .bin the loop writes next to its CSV) to CSV: every
+    /// record up to the last complete one, so also what a crash or a kill left. Exits 0 on
+    /// success, 2 when the file is not such a log or cannot be read or written.
+    LogCsv {
+        /// The binary log.
+        #[arg(value_name = "FILE.bin")]
+        bin: PathBuf,
+        /// The CSV to write (default: the same name with .csv; `-` for standard output).
+        #[arg(short, long, value_name = "FILE")]
+        output: Option<PathBuf>,
+    },
+}
+
+fn log_csv(bin: &Path, output: Option<PathBuf>) -> Result<ExitCode, String> {
+    let csv = output.unwrap_or_else(|| bin.with_extension("csv"));
+    if csv == bin {
+        return Err(format!(
+            "{}: the output would overwrite the binary log; give --output",
+            bin.display()
+        ));
+    }
+    if csv.as_os_str() == "-" {
+        let data = uvms_hil::cycle_log::read(bin).map_err(|e| e.to_string())?;
+        return match uvms_hil::cycle_log::write_csv(&data, std::io::stdout().lock()) {
+            Ok(()) => Ok(ExitCode::SUCCESS),
+            // a closed pipe (`| head`) is the reader's choice, not an error
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(ExitCode::SUCCESS),
+            Err(e) => Err(format!("standard output: {e}")),
+        };
+    }
+    let rows = uvms_hil::cycle_log::convert(bin, &csv).map_err(|e| e.to_string())?;
+    eprintln!("{}: {rows} records -> {}", bin.display(), csv.display());
+    Ok(ExitCode::SUCCESS)
 }
 
 /// The command line's port overrides.
@@ -264,10 +303,16 @@ fn check(config: &Path, fmu: Option<PathBuf>, ping: bool, ports: &Ports) -> Resu
             |p| p.display().to_string(),
         );
         println!(
-            "{}: servos on {port} at {} bps, {:?} read, timeout {} ms, fault after {} missed replies in a row or {} CRC errors in {} cycles",
+            "{}: servos on {port} at {} bps, {:?} read of {}{}, timeout {} ms, fault after {} missed replies in a row or {} CRC errors in {} cycles",
             config.display(),
             s.baud,
             s.read,
+            s.present.join(", "),
+            if s.present.iter().any(|p| p == "current") {
+                format!(" (current in units of {} mA)", s.current_unit_ma)
+            } else {
+                String::new()
+            },
             s.timeout_ms,
             s.max_missed,
             s.max_crc_errors,
@@ -524,6 +569,7 @@ fn main() -> ExitCode {
             };
             sil(&config, fmu, plant, log, rt, duration, rate)
         }
+        Command::LogCsv { bin, output } => log_csv(&bin, output),
     };
     match result {
         Ok(code) => code,

@@ -8,6 +8,8 @@ runner's own FMU host and loop, in one process.
   exits 1 naming the joint, and the log is complete up to the fault.
 - Refusals before anything runs (exit 2, one line naming the file, field or variable).
 - SIGTERM during a real-time run: the orderly stop, exit 0, the log complete.
+- SIGKILL during a real-time run (a crash): the binary log keeps every cycle up to the kill,
+  and `uvms-hil log-csv` turns it into the CSV the run would have written.
 """
 import csv
 import os
@@ -71,6 +73,11 @@ def test_sil_equals_the_fmpy_master(hil_bin, controller_fmu, plant_fmu, tmp_path
         worst = max(abs(a - b) for a, b in zip(got[mine], want[theirs][shift:]))
         assert worst <= 1e-9, f"{mine} differs from the master's {theirs} by {worst:.3g}"
     assert got["t"][-1] == pytest.approx(5.999, abs=1e-12)
+    # the timing columns: every step is the period; as fast as possible the wake-ups are the
+    # deadlines (the run is ahead of them), so the period between them is the step too
+    assert all(abs(h - 0.001) < 1e-12 for h in got["h"])  # (the difference of two points)
+    # (from the third row: the first wake-up is when the loop started, just after its deadline)
+    assert got["period"][0] == 0.0 and all(abs(p - 0.001) < 1e-12 for p in got["period"][2:])
 
 
 def test_a_command_outside_the_limits_is_never_sent(hil_bin, controller_fmu, plant_fmu,
@@ -127,3 +134,57 @@ def test_sigterm_stops_in_order(hil_bin, controller_fmu, plant_fmu, tmp_path):
     got = read_log(log)
     assert 200 < len(got["t"]) < 30000
     assert got["cycle"] == [float(k) for k in range(len(got["cycle"]))]
+    # in real time each step is the period or, after an overrun, a multiple of it, and the
+    # steps add up to the time of the last row
+    assert all(abs(h / 0.001 - round(h / 0.001)) < 1e-9 and h >= 0.001 - 1e-12 for h in got["h"])
+    assert sum(got["h"][:-1]) == pytest.approx(got["t"][-1], abs=1e-9)
+
+
+def test_a_kill_loses_at_most_the_cycle_in_progress(hil_bin, controller_fmu, plant_fmu,
+                                                     tmp_path):
+    log = tmp_path / "killed.csv"
+    proc = subprocess.Popen([hil_bin, "sil", "--config", str(CONFIG), "--fmu", controller_fmu,
+                             "--plant", plant_fmu, "--log", str(log), "--realtime",
+                             "--duration", "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    bin_log = tmp_path / "killed.bin"
+    deadline = time.monotonic() + 20
+    while not bin_log.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    proc.kill()
+    proc.communicate(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    assert not log.exists()  # the CSV is written at the end, which never came
+    # the file is still its start-up size (room for 30 s): the records end at the first
+    # commit word that does not match
+    p = subprocess.run([hil_bin, "log-csv", str(bin_log)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    got = read_log(log)
+    n = len(got["cycle"])
+    assert 500 < n < 30000, n
+    assert got["cycle"] == [float(k) for k in range(n)]
+    # every record is whole: the reading, the commands and the plant's truth are there
+    last = {k: v[-1] for k, v in got.items()}
+    for k in ("q_meas_1", "q_cmd_3", "x_zmp", "plant.x_zmp_true"):
+        assert last[k] != 0.0 and last[k] == last[k], (k, last[k])
+    # and the same as a run that was not killed, cycle for cycle (real time did not change
+    # the numbers unless the loop overran, which skips a step: compare up to the first skip)
+    full = tmp_path / "full.csv"
+    p = sil(hil_bin, controller_fmu, plant_fmu, full, CONFIG, "--duration", "6")
+    assert p.returncode == 0, p.stdout + p.stderr
+    want = read_log(full)
+    dt = [b - a for a, b in zip(got["t"], got["t"][1:])]
+    upto = next((i for i, d in enumerate(dt) if d > 0.0015), n)  # row i stepped longer
+    upto = min(upto, len(want["t"]))  # (an early overrun on a busy machine leaves few rows)
+    for k in ("q_meas_1", "q_cmd_2", "x_zmp", "plant.pitch_true"):
+        assert got[k][:upto] == want[k][:upto], k
+
+
+def test_log_csv_refuses_what_is_not_a_log(hil_bin, tmp_path):
+    bad = tmp_path / "notes.bin"
+    bad.write_text("hello")
+    p = subprocess.run([hil_bin, "log-csv", str(bad)], capture_output=True, text=True)
+    assert p.returncode == 2 and str(bad) in p.stderr and "not a uvms-hil cycle log" in p.stderr
+    assert p.stderr.count("\n") == 1, p.stderr
+    assert not (tmp_path / "notes.csv").exists()

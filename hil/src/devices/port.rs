@@ -8,7 +8,8 @@
 //! `read`; the IMU is drained by one `read` that returns what is queued; a write is one
 //! `write`. (Through `TTYPort`'s `Read`/`Write` each of those was a `poll` more, and the drain
 //! an `ioctl(FIONREAD)` more: three system calls for one.) None of this allocates, a timeout
-//! included.
+//! included. Each of those calls is timed by [`io_meter`], so that the loop can tell its own
+//! time from its I/O.
 
 use std::io;
 use std::os::fd::{AsRawFd, RawFd};
@@ -18,6 +19,7 @@ use std::time::{Duration, Instant};
 use serialport::{ClearBuffer, SerialPort, TTYPort};
 
 use crate::cycle::Fault;
+use crate::io_meter;
 
 /// An open serial port.
 pub struct Port {
@@ -142,8 +144,10 @@ impl Port {
         let deadline = Instant::now() + timeout;
         let mut rest = bytes;
         while !rest.is_empty() {
+            let fd = self.fd();
             // SAFETY: `rest` is a live slice of `rest.len()` bytes; the descriptor is ours.
-            let r = unsafe { libc::write(self.fd(), rest.as_ptr().cast(), rest.len()) };
+            let r =
+                io_meter::timed(|| unsafe { libc::write(fd, rest.as_ptr().cast(), rest.len()) });
             if r > 0 {
                 rest = &rest[r as usize..];
                 continue;
@@ -173,7 +177,7 @@ impl Port {
 fn raw_read(fd: RawFd, buf: &mut [u8]) -> io::Result<usize> {
     loop {
         // SAFETY: `buf` is a live, writable slice of `buf.len()` bytes; the descriptor is ours.
-        let r = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
+        let r = io_meter::timed(|| unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) });
         if r >= 0 {
             return Ok(r as usize);
         }
@@ -203,13 +207,13 @@ fn wait_for(fd: RawFd, events: libc::c_short, timeout: Duration) -> io::Result<b
         };
         // SAFETY: ppoll reads `ts` and reads and writes the one pollfd, both live on this
         // stack frame for the call; a NULL signal mask leaves the thread's mask as it is.
-        unsafe { libc::ppoll(&mut p, 1, &ts, std::ptr::null()) }
+        io_meter::timed(|| unsafe { libc::ppoll(&mut p, 1, &ts, std::ptr::null()) })
     };
     #[cfg(not(target_os = "linux"))]
     let r = {
         let ms = timeout.as_micros().div_ceil(1000).min(3_600_000) as libc::c_int;
         // SAFETY: poll reads and writes the one pollfd, live on this stack frame for the call.
-        unsafe { libc::poll(&mut p, 1, ms) }
+        io_meter::timed(|| unsafe { libc::poll(&mut p, 1, ms) })
     };
     if r < 0 {
         let e = io::Error::last_os_error();

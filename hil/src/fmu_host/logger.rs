@@ -9,6 +9,7 @@
 use std::collections::VecDeque;
 use std::ffi::{c_char, c_int, c_void, CStr};
 use std::fmt;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use super::error::Status;
@@ -138,6 +139,9 @@ pub(crate) struct LogEnv {
     sink: Arc<dyn LogSink>,
     /// The records since the start of the current FMU call (at most RECENT_CAPACITY, the newest).
     recent: Mutex<VecDeque<LogRecord>>,
+    /// Whether `recent` may hold records (set under its lock): a call that logged nothing
+    /// before costs the next call one load instead of a lock, twice a cycle per FMU call.
+    has_recent: AtomicBool,
 }
 
 impl LogEnv {
@@ -148,6 +152,7 @@ impl LogEnv {
             instance: instance.to_owned(),
             sink,
             recent: Mutex::new(VecDeque::with_capacity(RECENT_CAPACITY)),
+            has_recent: AtomicBool::new(false),
         })
     }
 
@@ -158,10 +163,12 @@ impl LogEnv {
 
     /// Forgets the records of the previous call (keeps the allocation).
     pub(crate) fn begin_call(&self) {
-        let mut recent = self.recent.lock().unwrap_or_else(PoisonError::into_inner);
-        if !recent.is_empty() {
-            recent.clear();
+        if !self.has_recent.load(Ordering::Acquire) {
+            return;
         }
+        let mut recent = self.recent.lock().unwrap_or_else(PoisonError::into_inner);
+        recent.clear();
+        self.has_recent.store(false, Ordering::Release);
     }
 
     /// The records of the current call, removed.
@@ -180,6 +187,7 @@ impl LogEnv {
             recent.pop_front();
         }
         recent.push_back(record);
+        self.has_recent.store(true, Ordering::Release);
     }
 }
 

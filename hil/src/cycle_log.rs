@@ -1,0 +1,431 @@
+//! The per-cycle log: fixed-size binary records in a memory-mapped file while the loop runs,
+//! converted to CSV when it ends (and by `uvms-hil log-csv` after a crash).
+//!
+//! Why binary and mapped: a CSV row costs the loop its float formatting (several µs for the
+//! ~40 columns, most of the runner's own time a cycle) and a `write(2)`. A record here is a
+//! copy of the values into the page cache and one release store: no formatting, no system
+//! call. The durability is the same as one `write(2)` a cycle: a stored record is in the page
+//! cache, which the kernel writes out whatever becomes of the process (a panic, an abort,
+//! SIGKILL), so a crash loses at most the cycle in progress. Like the `write(2)` before, it is
+//! not an `fsync`: a power cut can lose what the kernel had not written yet.
+//!
+//! # Format (little-endian; `docs/hil.md` has it too)
+//!
+//! | offset | size | what |
+//! |---|---|---|
+//! | 0 | 8 | magic `UVMSCLG1` |
+//! | 8 | 4 | `u32` number of columns `n` |
+//! | 12 | 4 | `u32` length `L` of the names |
+//! | 16 | `L` | the column names, UTF-8, one `\n` after each |
+//! | `16 + L` | to a multiple of 8 | zero padding |
+//! | data | `8 (n + 1)` each | records |
+//!
+//! A record is `n` `f64` values, then a `u64` commit word equal to the record's index plus one,
+//! stored last (with release ordering). A reader takes records while the commit word matches:
+//! the zeros after the last record (the file is sized ahead) and a record torn by a crash end
+//! the log. An orderly end truncates the file to its records.
+//!
+//! The file grows by doubling (`ftruncate` and a new mapping); with a known duration it is
+//! sized once, at start-up, so the loop never grows it. A growth is a rare stall of the loop
+//! (at 1 kHz and 40 columns, the first after 2^k minutes), and counts as an overrun if it
+//! makes one.
+
+use std::fs::{File, OpenOptions};
+use std::io::{self, BufWriter, Read, Write};
+use std::os::fd::AsRawFd;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+const MAGIC: &[u8; 8] = b"UVMSCLG1";
+/// Records a log without a known length starts with (about a minute at 1 kHz).
+const DEFAULT_CAPACITY: u64 = 65_536;
+
+/// A log error, naming the file.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {what}")]
+pub struct LogError {
+    /// The log file.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub what: String,
+}
+
+fn err(path: &Path, what: impl std::fmt::Display) -> LogError {
+    LogError {
+        path: path.to_path_buf(),
+        what: what.to_string(),
+    }
+}
+
+/// The header's bytes and the offset of the first record.
+fn header(columns: &[String]) -> (Vec<u8>, usize) {
+    let mut names = Vec::new();
+    for c in columns {
+        names.extend_from_slice(c.as_bytes());
+        names.push(b'\n');
+    }
+    let mut h = Vec::with_capacity(16 + names.len() + 8);
+    h.extend_from_slice(MAGIC);
+    h.extend_from_slice(&(columns.len() as u32).to_le_bytes());
+    h.extend_from_slice(&(names.len() as u32).to_le_bytes());
+    h.extend_from_slice(&names);
+    while h.len() % 8 != 0 {
+        h.push(0);
+    }
+    let data = h.len();
+    (h, data)
+}
+
+/// A mapping of the whole file, read-write and shared (the stores go to the page cache).
+struct Mapping {
+    ptr: *mut u8,
+    len: usize,
+}
+
+impl Mapping {
+    fn new(file: &File, len: usize) -> io::Result<Mapping> {
+        // SAFETY: a fresh shared mapping of `len` bytes of a file we opened read-write and
+        // sized to at least `len`; the kernel picks the address; the result is checked.
+        let ptr = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                len,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if ptr == libc::MAP_FAILED {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(Mapping {
+            ptr: ptr.cast(),
+            len,
+        })
+    }
+}
+
+impl Drop for Mapping {
+    fn drop(&mut self) {
+        // SAFETY: `ptr`/`len` are the mapping `new` made, unmapped once, here; no reference
+        // into it outlives `self` (the writer hands out none).
+        unsafe { libc::munmap(self.ptr.cast(), self.len) };
+    }
+}
+
+/// The writer the loop holds. One record a cycle with [`CycleLog::record`]: no allocation and,
+/// unless the file must grow, no system call.
+pub struct CycleLog {
+    file: File,
+    path: PathBuf,
+    map: Mapping,
+    columns: usize,
+    data: usize,
+    capacity: u64,
+    records: u64,
+}
+
+impl CycleLog {
+    /// Creates (or replaces) the file with room for `expected` records (a default when
+    /// unknown) and writes the header.
+    pub fn create(
+        path: &Path,
+        columns: &[String],
+        expected: Option<u64>,
+    ) -> Result<CycleLog, LogError> {
+        if columns.is_empty() {
+            return Err(err(path, "a log needs at least one column"));
+        }
+        let file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(path)
+            .map_err(|e| err(path, e))?;
+        let (h, data) = header(columns);
+        let capacity = expected.unwrap_or(DEFAULT_CAPACITY).max(1);
+        let len = data as u64 + capacity * 8 * (columns.len() as u64 + 1);
+        file.set_len(len).map_err(|e| err(path, e))?;
+        let map = Mapping::new(&file, len as usize).map_err(|e| err(path, e))?;
+        // SAFETY: the mapping is `len >= h.len()` bytes long and nothing else refers to it.
+        unsafe { std::ptr::copy_nonoverlapping(h.as_ptr(), map.ptr, h.len()) };
+        Ok(CycleLog {
+            file,
+            path: path.to_path_buf(),
+            map,
+            columns: columns.len(),
+            data,
+            capacity,
+            records: 0,
+        })
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Records so far.
+    pub fn records(&self) -> u64 {
+        self.records
+    }
+
+    fn grow(&mut self) -> Result<(), LogError> {
+        let capacity = self.capacity * 2;
+        let len = self.data as u64 + capacity * 8 * (self.columns as u64 + 1);
+        self.file.set_len(len).map_err(|e| err(&self.path, e))?;
+        self.map = Mapping::new(&self.file, len as usize).map_err(|e| err(&self.path, e))?;
+        self.capacity = capacity;
+        Ok(())
+    }
+
+    /// Appends one record; `values` must have the log's number of columns.
+    pub fn record(&mut self, values: &[f64]) -> Result<(), LogError> {
+        if values.len() != self.columns {
+            return Err(err(
+                &self.path,
+                format!(
+                    "a record of {} values for {} columns",
+                    values.len(),
+                    self.columns
+                ),
+            ));
+        }
+        if self.records == self.capacity {
+            self.grow()?;
+        }
+        let at = self.data + self.records as usize * 8 * (self.columns + 1);
+        // SAFETY: the record `at .. at + 8 (n + 1)` lies inside the mapping (records <
+        // capacity, and the file and the mapping hold `capacity` records), 8-byte aligned
+        // (mmap returns a page-aligned address, `data` and the record size are multiples of
+        // 8); this writer is the mapping's only user, so no reference aliases the stores.
+        unsafe {
+            let dst = self.map.ptr.add(at).cast::<u64>();
+            for (i, v) in values.iter().enumerate() {
+                dst.add(i).write(v.to_bits().to_le());
+            }
+            // the commit word last: a reader never takes a record whose values are not there
+            let commit = &*dst.add(self.columns).cast::<AtomicU64>();
+            commit.store((self.records + 1).to_le(), Ordering::Release);
+        }
+        self.records += 1;
+        Ok(())
+    }
+
+    /// The orderly end: the file truncated to its records. Returns the path.
+    pub fn finish(self) -> Result<PathBuf, LogError> {
+        let len = self.data as u64 + self.records * 8 * (self.columns as u64 + 1);
+        let CycleLog {
+            file, path, map, ..
+        } = self;
+        drop(map);
+        file.set_len(len).map_err(|e| err(&path, e))?;
+        Ok(path)
+    }
+}
+
+/// A log read back: the columns and the records (row-major).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogData {
+    /// Column names.
+    pub columns: Vec<String>,
+    /// `rows × columns` values.
+    pub values: Vec<f64>,
+}
+
+impl LogData {
+    /// Number of records.
+    pub fn rows(&self) -> usize {
+        self.values.len() / self.columns.len().max(1)
+    }
+
+    /// Record `i`.
+    pub fn row(&self, i: usize) -> &[f64] {
+        let n = self.columns.len();
+        &self.values[i * n..(i + 1) * n]
+    }
+}
+
+/// Reads a log: the records up to the first whose commit word does not match (the end of an
+/// orderly log, or what a crash left). A header that is not this format is an error.
+pub fn read(path: &Path) -> Result<LogData, LogError> {
+    let mut bytes = Vec::new();
+    File::open(path)
+        .and_then(|mut f| f.read_to_end(&mut bytes))
+        .map_err(|e| err(path, e))?;
+    parse(&bytes).map_err(|what| err(path, what))
+}
+
+/// [`read`] on bytes.
+pub fn parse(bytes: &[u8]) -> Result<LogData, String> {
+    if bytes.len() < 16 || &bytes[..8] != MAGIC {
+        return Err("not a uvms-hil cycle log (no UVMSCLG1 header)".into());
+    }
+    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap()) as usize;
+    let n = u32_at(8);
+    let names_len = u32_at(12);
+    if n == 0 || 16 + names_len > bytes.len() {
+        return Err(format!(
+            "a header of {n} columns and {names_len} name bytes in {} bytes",
+            bytes.len()
+        ));
+    }
+    let names = std::str::from_utf8(&bytes[16..16 + names_len])
+        .map_err(|e| format!("column names: {e}"))?;
+    let columns: Vec<String> = names
+        .strip_suffix('\n')
+        .unwrap_or(names)
+        .split('\n')
+        .map(String::from)
+        .collect();
+    if columns.len() != n {
+        return Err(format!(
+            "the header says {n} columns and names {}",
+            columns.len()
+        ));
+    }
+    let data = (16 + names_len).div_ceil(8) * 8;
+    let record = 8 * (n + 1);
+    let mut values = Vec::new();
+    let mut at = data;
+    let mut index: u64 = 0;
+    while at + record <= bytes.len() {
+        let word =
+            |k: usize| u64::from_le_bytes(bytes[at + 8 * k..at + 8 * k + 8].try_into().unwrap());
+        if word(n) != index + 1 {
+            break;
+        }
+        values.extend((0..n).map(|k| f64::from_bits(word(k))));
+        index += 1;
+        at += record;
+    }
+    Ok(LogData { columns, values })
+}
+
+/// Writes `data` as CSV: a header line of the names, one line a record, each value the
+/// shortest text that reads back to the same `f64`.
+pub fn write_csv(data: &LogData, out: impl Write) -> io::Result<()> {
+    let mut w = BufWriter::new(out);
+    writeln!(w, "{}", data.columns.join(","))?;
+    for i in 0..data.rows() {
+        for (k, v) in data.row(i).iter().enumerate() {
+            if k > 0 {
+                w.write_all(b",")?;
+            }
+            write!(w, "{v}")?;
+        }
+        w.write_all(b"\n")?;
+    }
+    w.flush()
+}
+
+/// Converts the binary log `bin` to the CSV `csv`; returns the number of records.
+pub fn convert(bin: &Path, csv: &Path) -> Result<usize, LogError> {
+    let data = read(bin)?;
+    let file = File::create(csv).map_err(|e| err(csv, e))?;
+    write_csv(&data, file).map_err(|e| err(csv, e))?;
+    Ok(data.rows())
+}
+
+/// Where the binary log of a CSV log path goes: the same name with `.bin` for its extension.
+pub fn binary_path(csv: &Path) -> PathBuf {
+    csv.with_extension("bin")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn cols(n: usize) -> Vec<String> {
+        (0..n).map(|i| format!("c{i}")).collect()
+    }
+
+    #[test]
+    fn round_trip_with_growth_and_truncation() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.bin");
+        let mut log = CycleLog::create(&p, &cols(3), Some(2)).unwrap();
+        for i in 0..5 {
+            let i = f64::from(i);
+            log.record(&[i, -i * 0.1, f64::NAN]).unwrap();
+        }
+        assert!(log.record(&[1.0]).is_err());
+        let len_before = std::fs::metadata(&p).unwrap().len();
+        log.finish().unwrap();
+        let d = read(&p).unwrap();
+        assert_eq!(d.columns, cols(3));
+        assert_eq!(d.rows(), 5);
+        assert_eq!(d.row(4)[1], -0.4);
+        assert!(d.row(4)[2].is_nan());
+        // truncated to the five records (room for eight was there after two growths)
+        let len = std::fs::metadata(&p).unwrap().len();
+        assert!(len < len_before);
+        assert_eq!(len, 16 + 9 + 7 + 5 * 32);
+    }
+
+    #[test]
+    fn what_a_crash_leaves_reads_up_to_the_last_record() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.bin");
+        let mut log = CycleLog::create(&p, &cols(2), Some(100)).unwrap();
+        for i in 0..7 {
+            log.record(&[f64::from(i), 1.0]).unwrap();
+        }
+        // no finish: the file keeps its 100-record size with zeros after the 7
+        std::mem::forget(log);
+        let d = read(&p).unwrap();
+        assert_eq!(d.rows(), 7);
+        // a torn record (values written, the commit word not) ends the log too
+        let mut bytes = std::fs::read(&p).unwrap();
+        let data: usize = 16 + 6;
+        let data = data.div_ceil(8) * 8;
+        bytes[data + 7 * 24..data + 7 * 24 + 8].copy_from_slice(&9.0f64.to_le_bytes());
+        assert_eq!(parse(&bytes).unwrap().rows(), 7);
+    }
+
+    #[test]
+    fn csv_is_the_shortest_round_trip_text() {
+        let d = LogData {
+            columns: vec!["t".into(), "x".into()],
+            values: vec![0.001, 0.1 + 0.2, 2.0, -1.5e-7],
+        };
+        let mut out = Vec::new();
+        write_csv(&d, &mut out).unwrap();
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "t,x\n0.001,0.30000000000000004\n2,-0.00000015\n"
+        );
+        assert_eq!(binary_path(Path::new("a/b.csv")), Path::new("a/b.bin"));
+    }
+
+    #[test]
+    fn refuses_what_is_not_a_log() {
+        assert!(parse(b"hello").is_err());
+        assert!(parse(b"UVMSCLG1\x02\0\0\0\xff\0\0\0").is_err());
+        assert!(parse(b"UVMSCLG1\x02\0\0\0\x02\0\0\0a\n").is_err()); // 2 columns, 1 name
+    }
+
+    proptest! {
+        // The reader never panics and never takes a record past a bad commit word, whatever
+        // the bytes after a valid header.
+        #[test]
+        fn parse_survives_arbitrary_bytes(tail in proptest::collection::vec(any::<u8>(), 0..400)) {
+            let (mut bytes, _) = header(&cols(2));
+            bytes.extend_from_slice(&tail);
+            let d = parse(&bytes).unwrap();
+            for i in 0..d.rows() {
+                let at = 24 + i * 24 + 16;
+                let w = u64::from_le_bytes(bytes[at..at + 8].try_into().unwrap());
+                prop_assert_eq!(w, i as u64 + 1);
+            }
+        }
+
+        #[test]
+        fn parse_of_garbage_never_panics(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
+            let _ = parse(&bytes);
+        }
+    }
+}
