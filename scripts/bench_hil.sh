@@ -12,7 +12,9 @@
 # Prints the machine (nproc, load, CPU model) first. Writes only into cargo's target directory
 # (target/, or $CARGO_TARGET_DIR): <target>/bench_hil/ gets the configs, the logs, the outputs
 # and results.txt (the table printed at the end).
-# Environment: BENCH_HIL_DURATION (default 60) and BENCH_HIL_SIL_RUNS (default 10) shorten it.
+# Environment: BENCH_HIL_DURATION (default 60) and BENCH_HIL_SIL_RUNS (default 10) shorten it;
+# BENCH_HIL_RATES (default "1000 200") picks the twin runs; BENCH_HIL_RUNNER_PREFIX runs the
+# runner under a command (scripts/instructions_hil.sh: valgrind --tool=callgrind ...).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 target="$(bash "$here/target_dir.sh")"
@@ -109,7 +111,9 @@ run_twin() {  # rate_hz
     done
     [[ -f "$wd/ports.toml" ]] || { echo "bench_hil.sh: no ports file from the twin in 30 s" >&2; exit 1; }
     local rc=0 TIMEFORMAT="%R %U %S"
-    { time timeout $(( ${duration%.*} + 120 )) "$bin" run --config "$wd/twin.toml" \
+    local prefix=()
+    read -r -a prefix <<<"${BENCH_HIL_RUNNER_PREFIX:-}"
+    { time timeout $(( ${duration%.*} + 120 )) "${prefix[@]}" "$bin" run --config "$wd/twin.toml" \
         --fmu "$controller" --ports-file "$wd/ports.toml" --log "$wd/log.csv" \
         --duration "$duration" >"$wd/stdout" 2>"$wd/stderr" ; } 2>"$wd/time" || rc=$?
     stop_twin
@@ -124,8 +128,9 @@ run_twin() {  # rate_hz
     fi
 }
 
-run_twin 1000
-run_twin 200
+for rate in ${BENCH_HIL_RATES:-1000 200}; do
+    run_twin "$rate"
+done
 
 echo
 echo "== uvms-hil sil --config hil/config/sil.toml, $sil_runs times (6 s at 1 kHz, as fast as possible)"
@@ -148,6 +153,8 @@ def num(pat, text, default=None):
     return float(m.group(1)) if m else default
 for rate in (1000, 200):
     wd = out / f"run_{rate}"
+    if not (wd / "stdout").exists():
+        continue
     text = (wd / "stdout").read_text()
     cycles = num(r"cycles (\d+)", text, 0)
     wall, user, sys_ = (float(x) for x in (wd / "time").read_text().split())
@@ -161,6 +168,10 @@ for rate in (1000, 200):
     if own:
         print(f"  runner own time per cycle (device system calls excluded): p50 {own[1]} us, mean {own[2]} us, "
               f"p99 {own[3]} us, max {own[4]} us")
+    alone = re.search(r"without the FMU's step.*?p50 ([\d.]+) us  mean ([\d.]+) us  p99 ([\d.]+) us", text)
+    if alone:
+        print(f"  of it without the FMU's step (the runner's code): p50 {alone[1]} us, mean {alone[2]} us, "
+              f"p99 {alone[3]} us")
     io = re.search(r"device system calls per cycle: ([\d.]+) calls, time p50 ([\d.]+) us  mean ([\d.]+) us.*?"
                    r"user ([\d.]+) us and system ([\d.]+) us", text)
     if io:

@@ -506,6 +506,9 @@ pub struct Summary {
     /// The runner's own time per cycle: the wall time from the wake-up to the stored log
     /// record, minus the devices' system calls (module doc).
     pub own: Histogram,
+    /// `own` without the FMU's step (fmi2SetReal, fmi2DoStep, fmi2Get*: the `step` column):
+    /// the runner's code alone (the devices' codecs and drivers, the checks, the log).
+    pub runner: Histogram,
     /// The time in the devices' system calls per cycle (their waits for replies included).
     pub io: Histogram,
     /// The devices' system calls over the run.
@@ -570,6 +573,13 @@ impl Summary {
             us(self.own.mean()),
             us(self.own.quantile(0.99)),
             us(self.own.max())
+        );
+        let _ = writeln!(
+            out,
+            "of it without the FMU's step (the runner's code alone): p50 {:.2} us  mean {:.2} us  p99 {:.1} us",
+            us(self.runner.quantile(0.5)),
+            us(self.runner.mean()),
+            us(self.runner.quantile(0.99)),
         );
         let _ = writeln!(
             out,
@@ -768,6 +778,7 @@ pub fn run<D: Devices>(
         realtime: spec.realtime,
         devices: Vec::new(),
         own: Histogram::new(),
+        runner: Histogram::new(),
         io: Histogram::new(),
         io_calls: 0,
         user_sys: (0.0, 0.0),
@@ -878,9 +889,9 @@ pub fn run<D: Devices>(
             break Ending::Fault(Fault::new("log", e.to_string()));
         }
         let io = io_meter::snapshot().since(io_start);
-        summary
-            .own
-            .add((monotonic_ns() - cycle_start).saturating_sub(io.ns));
+        let own = (monotonic_ns() - cycle_start).saturating_sub(io.ns);
+        summary.own.add(own);
+        summary.runner.add(own.saturating_sub(t2 - t1));
         summary.io.add(io.ns);
         summary.io_calls += io.calls;
 

@@ -444,3 +444,52 @@ fn an_enable_that_fails_switches_the_torque_off_again() {
         .iter()
         .all(|s| s.table[64] == 0));
 }
+
+/// A reply that comes after the timeout is dropped at the next group read, not taken for that
+/// cycle's reply (the drain before a Sync Read runs after an incomplete one; after a complete
+/// one it is skipped, and this is what would catch a skip at the wrong time).
+#[test]
+fn a_reply_after_the_timeout_does_not_pass_for_the_next_cycles() {
+    let rig = Rig::new();
+    let setup = Setup {
+        read: "sync",
+        max_missed: 3,
+        ..Setup::default()
+    };
+    let timeout = Duration::from_secs_f64(setup.timeout_ms * 1e-3);
+    let mut tb = started(&rig, &setup);
+    let set_ticks = |ticks: i32| {
+        let mut st = rig.bus.state.lock().unwrap();
+        st.servo(2).table[132..136].copy_from_slice(&ticks.to_le_bytes());
+    };
+    let mut r = Reading::default();
+    set_ticks(2048 + 300);
+    tb.read(0.0, &mut r).expect("a complete cycle");
+    tb.write(0.0, 0.05, &command([0.0; 3])).expect("write");
+    let at_a = r.q[1];
+    let before = tb.bus().stats();
+    // (the fake servo takes the goal as its position once the bus thread has the Sync Write:
+    // back to A after that) servo 2's next reply, at A, comes two timeouts late: the cycle
+    // misses it
+    let _ = rig.bus.log_after(Duration::from_millis(20));
+    set_ticks(2048 + 300);
+    rig.bus.state.lock().unwrap().late_once = Some((2, timeout * 2));
+    tb.read(0.0, &mut r)
+        .expect("one missed reply is not a fault");
+    tb.write(0.0, 0.05, &command([0.0; 3])).expect("write");
+    assert_eq!(tb.bus().stats().missed, before.missed + 1);
+    assert_eq!(r.q[1], at_a, "a missed reply keeps the last position");
+    // the stale reply (at A) is queued by now; the servo has moved on to B
+    std::thread::sleep(timeout * 3);
+    set_ticks(2048 - 300);
+    tb.read(0.0, &mut r).expect("a complete cycle");
+    let at_b = r.q[1];
+    assert_ne!(at_b, at_a, "the stale reply was taken for this cycle's");
+    assert!(tb.bus().stats().late_bytes > before.late_bytes);
+    tb.write(0.0, 0.05, &command([0.0; 3])).expect("write");
+    // and the cycle after reads B again, its drain skipped
+    let _ = rig.bus.log_after(Duration::from_millis(20));
+    set_ticks(2048 - 300);
+    tb.read(0.0, &mut r).expect("a complete cycle");
+    assert_eq!(r.q[1], at_b);
+}

@@ -115,6 +115,28 @@ fn tolerant_config(dir: &Path) -> PathBuf {
     config
 }
 
+/// `uvms-hil run` of `config` against the twin's `ports` for 2 s, logging to `log`; must exit 0.
+/// Returns its standard output and error.
+fn run_two_seconds(config: &Path, controller: &Path, ports: &Path, log: &Path) -> (String, String) {
+    let run = Command::new(env!("CARGO_BIN_EXE_uvms-hil"))
+        .arg("run")
+        .arg("--config")
+        .arg(config)
+        .arg("--fmu")
+        .arg(controller)
+        .arg("--ports-file")
+        .arg(ports)
+        .arg("--log")
+        .arg(log)
+        .args(["--duration", "2"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&run.stdout).into_owned();
+    let err = String::from_utf8_lossy(&run.stderr).into_owned();
+    assert_eq!(run.status.code(), Some(0), "{out}{err}");
+    (out, err)
+}
+
 #[test]
 fn two_seconds_at_200_hz_against_the_twin() {
     let Some((python, plant, controller)) = prerequisites() else {
@@ -142,22 +164,7 @@ fn two_seconds_at_200_hz_against_the_twin() {
     assert!(err.contains("every mapped output is there"), "{err}");
 
     let log = dir.path().join("twin.csv");
-    let run = Command::new(bin)
-        .arg("run")
-        .arg("--config")
-        .arg(&config)
-        .arg("--fmu")
-        .arg(&controller)
-        .arg("--ports-file")
-        .arg(&ports)
-        .arg("--log")
-        .arg(&log)
-        .args(["--duration", "2"])
-        .output()
-        .unwrap();
-    let out = String::from_utf8_lossy(&run.stdout);
-    let err = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(0), "{out}{err}");
+    let (out, err) = run_two_seconds(&config, &controller, &ports, &log);
     // real time on a shared machine: a late cycle is an overrun, its deadline skipped
     let number = |after: &str| -> u64 {
         let at = out
@@ -293,22 +300,7 @@ fn velocity_and_current_against_the_twin() {
     assert_ne!(with, text);
     std::fs::write(&config, with).unwrap();
     let log = dir.path().join("present.csv");
-    let run = Command::new(env!("CARGO_BIN_EXE_uvms-hil"))
-        .arg("run")
-        .arg("--config")
-        .arg(&config)
-        .arg("--fmu")
-        .arg(&controller)
-        .arg("--ports-file")
-        .arg(&ports)
-        .arg("--log")
-        .arg(&log)
-        .args(["--duration", "2"])
-        .output()
-        .unwrap();
-    let out = String::from_utf8_lossy(&run.stdout);
-    let err = String::from_utf8_lossy(&run.stderr);
-    assert_eq!(run.status.code(), Some(0), "{out}{err}");
+    let (out, err) = run_two_seconds(&config, &controller, &ports, &log);
     assert!(
         err.contains(
             "bus budget: 3 servos, Fast Sync Read of Present Current..Present Position (126, 10 bytes) + Sync Write: 96 bytes per cycle"

@@ -142,8 +142,7 @@ impl Imu {
 
     /// Reads what is queued, without waiting, through the decoder (and `hs`, during the
     /// start-up); returns the frames decoded.
-    fn pump(&mut self, mut hs: Option<&mut Handshake>) -> Result<u64, Fault> {
-        let now = Instant::now();
+    fn pump(&mut self, mut hs: Option<&mut Handshake>, now: Instant) -> Result<u64, Fault> {
         let before = self.stats.frames;
         // bounded: a babbling port cannot hold the cycle
         for _ in 0..8 {
@@ -170,6 +169,10 @@ impl Imu {
                     take_packet(frame.payload, now, mounting, need, latest, seen, stats);
                 }
             });
+            // a short read took all that was queued: no second read(2) to hear EAGAIN
+            if n < self.rx.len() {
+                break;
+            }
         }
         Ok(self.stats.frames - before)
     }
@@ -177,8 +180,8 @@ impl Imu {
     /// The per-cycle drain; then the latest sample, or a fault if it is older than
     /// `imu.max_age_ms` (or there is none).
     pub fn read(&mut self) -> Result<Sample, Fault> {
-        self.pump(None)?;
         let now = Instant::now();
+        self.pump(None, now)?;
         match self.latest {
             Some(s) if now.saturating_duration_since(s.at) <= self.max_age => Ok(s),
             Some(s) => Err(Fault::new(
@@ -255,7 +258,7 @@ impl Imu {
         .map_err(|e| Fault::new(self.label.clone(), e.to_string()))?;
         let deadline = Instant::now() + self.startup_timeout;
         let outcome = loop {
-            self.pump(Some(&mut hs))?;
+            self.pump(Some(&mut hs), Instant::now())?;
             match hs.poll() {
                 Step::Send(bytes) => self
                     .port
@@ -287,7 +290,7 @@ impl Imu {
             self.latest = None;
         }
         while self.latest.is_none() {
-            self.pump(None)?;
+            self.pump(None, Instant::now())?;
             if self.latest.is_some() {
                 break;
             }
@@ -342,7 +345,7 @@ impl Imu {
         let deadline = Instant::now() + self.startup_timeout;
         let required = self.required();
         loop {
-            self.pump(None)?;
+            self.pump(None, Instant::now())?;
             let all = required.iter().all(|&x| self.seen.contains(x));
             if self.stats.packets >= 3 && all {
                 break;

@@ -230,6 +230,9 @@ pub struct ServoBus {
     crc_pos: usize,
     crc_sum: u64,
     max_crc: u32,
+    /// Whether the next group read drains the input first: after anything but a complete
+    /// group read with nothing left over (see `collect`).
+    drain_next: bool,
     last_crc_id: Option<u8>,
     goals: [i32; MAX_JOINTS],
     goals_sent: bool,
@@ -300,6 +303,7 @@ impl ServoBus {
             crc_pos: 0,
             crc_sum: 0,
             max_crc: config.max_crc_errors,
+            drain_next: true,
             last_crc_id: None,
             goals: [0; MAX_JOINTS],
             goals_sent: false,
@@ -403,6 +407,7 @@ impl ServoBus {
             .map_err(|e| self.io_fault("read", e))?;
         self.stats.late_bytes += late as u64;
         self.decoder.clear();
+        self.drain_next = true; // a reply to it may still come after it returns
         self.port
             .write_all(&self.tx[..len], timeout)
             .map_err(|e| self.io_fault("write", e))?;
@@ -689,13 +694,20 @@ impl ServoBus {
     /// Sends the read request and collects the replies into the plan until all are there or
     /// the timeout passes.
     fn collect(&mut self) -> Result<(), Fault> {
-        let late = self
-            .port
-            .discard_input(&mut self.rx)
-            .map_err(|e| self.io_fault("read", e))?;
-        self.stats.late_bytes += late as u64;
+        // Bytes still queued can only be the tail of a transaction that ended early (a reply
+        // after the timeout, a stray packet): drop them, or they would pass for this cycle's
+        // replies. After a complete transaction with nothing left over nothing is owed, and
+        // the drain's read(2), which would only hear EAGAIN, is skipped.
+        if self.drain_next {
+            let late = self
+                .port
+                .discard_input(&mut self.rx)
+                .map_err(|e| self.io_fault("read", e))?;
+            self.stats.late_bytes += late as u64;
+        }
         self.decoder.clear();
         self.plan.begin_cycle();
+        self.drain_next = true; // until this transaction is seen complete
         self.port
             .write_all(&self.request[..self.request_len], self.timeout)
             .map_err(|e| self.io_fault("write", e))?;
@@ -735,6 +747,7 @@ impl ServoBus {
         if self.fast && !self.plan.is_complete() {
             self.plan.salvage_fast(self.decoder.pending());
         }
+        self.drain_next = !self.plan.is_complete() || !self.decoder.pending().is_empty();
         Ok(())
     }
 

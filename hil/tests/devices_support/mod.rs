@@ -308,6 +308,9 @@ pub struct BusState {
     pub silent: Vec<u8>,
     /// IDs whose Sync Read replies carry a bad CRC.
     pub corrupt: Vec<u8>,
+    /// One servo whose next (plain) Sync Read reply comes this long after the others' (once):
+    /// after the runner's timeout, a reply that must not pass for the next cycle's.
+    pub late_once: Option<(u8, Duration)>,
 }
 
 impl BusState {
@@ -396,6 +399,7 @@ fn bus_thread(pty: &Pty, state: &Mutex<BusState>, stop: &AtomicBool) {
     let mut dec = StreamDecoder::<4096>::new();
     let mut buf = [0u8; 1024];
     let mut out = Vec::new();
+    let mut deferred = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         if !wait_readable(fd, 2) {
             continue;
@@ -406,16 +410,47 @@ fn bus_thread(pty: &Pty, state: &Mutex<BusState>, stop: &AtomicBool) {
             continue;
         }
         out.clear();
+        deferred.clear();
+        let mut delay = Duration::ZERO;
         dec.feed(&buf[..n], |item| {
             if let Ok(p) = item {
                 let mut st = state.lock().unwrap();
+                let start = out.len();
                 handle(&mut st, p.id, p.instruction, p.params, &mut out);
+                // the late servo's Sync Read reply, moved from `out` to after a pause
+                if let Some((id, d)) = st.late_once {
+                    if p.instruction == Instruction::SyncRead.code() {
+                        if let Some((at, end)) = reply_of(&out[start..], id) {
+                            deferred.extend(out.drain(start + at..start + end));
+                            delay = d;
+                            st.late_once = None;
+                        }
+                    }
+                }
             }
         });
         if !out.is_empty() {
             write_fd(fd, &out);
         }
+        if !deferred.is_empty() {
+            std::thread::sleep(delay);
+            write_fd(fd, &deferred);
+        }
     }
+}
+
+/// Where the status packet of `id` starts and ends in `out` (unstuffed status packets, as
+/// `status_into` writes them: FF FF FD 00, id, length, 0x55, ...; length counts from 0x55 on).
+fn reply_of(out: &[u8], id: u8) -> Option<(usize, usize)> {
+    let mut at = 0;
+    while at + 8 <= out.len() {
+        let end = at + 7 + usize::from(u16::from_le_bytes([out[at + 5], out[at + 6]]));
+        if out[at + 4] == id && out[at + 7] == 0x55 {
+            return Some((at, end.min(out.len())));
+        }
+        at = end;
+    }
+    None
 }
 
 fn status_into(out: &mut Vec<u8>, id: u8, error: u8, params: &[u8], corrupt: bool) {
