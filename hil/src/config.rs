@@ -147,7 +147,9 @@ impl Default for LoopConfig {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LogConfig {
-    /// The CSV file (one row per cycle, written as the cycle ends).
+    /// The CSV file (one row per cycle). While the loop runs the records go to the binary log
+    /// next to it, the same name with `.bin` for its extension (`crate::cycle_log`); the CSV
+    /// is written from that when the loop ends.
     pub path: PathBuf,
     /// Print a status line on the terminal (from its own thread, twice a second).
     pub status_line: bool,
@@ -717,6 +719,12 @@ impl Config {
         if self.log.path.as_os_str().is_empty() {
             return err("log.path", "must not be empty".into());
         }
+        if self.log.path.extension().is_some_and(|e| e == "bin") {
+            return err(
+                "log.path",
+                "is the CSV; the binary log goes next to it with .bin for its extension, so the CSV must not end in .bin".into(),
+            );
+        }
         for (k, v) in &self.controller.parameters {
             if let ParamValue::Real(x) = v {
                 if !x.is_finite() {
@@ -1131,6 +1139,11 @@ max = 3.0
             .unwrap_err()
             .to_string();
         assert!(e.starts_with("x.toml: signals.q_meas: needs one name per joint (3), got 1"));
+        let e = parse(&format!("{MINIMAL}\n[log]\npath = \"run.bin\"\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("x.toml: log.path: is the CSV;"), "{e}");
+        assert!(parse(&format!("{MINIMAL}\n[log]\npath = \"run.csv\"\n")).is_ok());
     }
 
     #[test]

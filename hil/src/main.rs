@@ -141,6 +141,27 @@ enum Command {
     },
 }
 
+/// The CSV log's path (log.path or --log), before anything runs: its folder must exist, and it
+/// must not end in .bin, which is the binary log's name next to it.
+fn check_log_path(config: &Path, log_path: &Path) -> Result<(), String> {
+    if let Some(dir) = log_path.parent() {
+        if !dir.as_os_str().is_empty() && !dir.is_dir() {
+            return Err(format!(
+                "{}: log.path: the folder {} does not exist",
+                config.display(),
+                dir.display()
+            ));
+        }
+    }
+    if log_path.extension().is_some_and(|e| e == "bin") {
+        return Err(format!(
+            "{}: the CSV log must not end in .bin (the binary log goes next to it with that extension)",
+            log_path.display()
+        ));
+    }
+    Ok(())
+}
+
 fn log_csv(bin: &Path, output: Option<PathBuf>) -> Result<ExitCode, String> {
     let csv = output.unwrap_or_else(|| bin.with_extension("csv"));
     if csv == bin {
@@ -374,15 +395,7 @@ fn run(
     let log_path = log.unwrap_or_else(|| c.resolve(&c.log.path));
     let controller_fmu = load_fmu(&ctl_path, c.controller.guid.as_deref())?;
     let mut controller = ControllerIo::new(&controller_fmu, &c).map_err(|f| f.to_string())?;
-    if let Some(dir) = log_path.parent() {
-        if !dir.as_os_str().is_empty() && !dir.is_dir() {
-            return Err(format!(
-                "{}: log.path: the folder {} does not exist",
-                config.display(),
-                dir.display()
-            ));
-        }
-    }
+    check_log_path(config, &log_path)?;
     let mut devices = Testbed::open(&c, devices::stderr_report())
         .map_err(|f| f.to_string())?
         .with_stop_flag(&STOP);
@@ -452,6 +465,7 @@ fn sil(
     let ctl_path = fmu.unwrap_or_else(|| c.resolve(&c.controller.fmu));
     let plant_path = plant.unwrap_or_else(|| c.resolve(&sil.plant));
     let log_path = log.unwrap_or_else(|| c.resolve(&c.log.path));
+    check_log_path(config, &log_path)?;
     let controller_fmu = load_fmu(&ctl_path, c.controller.guid.as_deref())?;
     let plant_fmu = load_fmu(&plant_path, None)?;
     let mut controller = ControllerIo::new(&controller_fmu, &c).map_err(|f| f.to_string())?;

@@ -115,6 +115,11 @@ def test_refusals_name_what_is_wrong(hil_bin, controller_fmu, plant_fmu, tmp_pat
                        .replace("# [signals]", '[signals]\npitch = "pitch_measured"'))
     p = sil(hil_bin, controller_fmu, plant_fmu, tmp_path / "x.csv", unknown)
     assert p.returncode == 2 and "pitch_measured" in p.stderr, p.stderr
+    p = sil(hil_bin, controller_fmu, plant_fmu, tmp_path / "x.bin")
+    assert p.returncode == 2 and "must not end in .bin" in p.stderr, p.stderr
+    assert p.stderr.count("\n") == 1 and not (tmp_path / "x.bin").exists()
+    p = sil(hil_bin, controller_fmu, plant_fmu, tmp_path / "no" / "x.csv")
+    assert p.returncode == 2 and "does not exist" in p.stderr, p.stderr
     p = subprocess.run([hil_bin, "check", "--config", str(CONFIG), "--fmu", controller_fmu],
                        capture_output=True, text=True)
     assert p.returncode == 0 and "has every mapped variable" in p.stdout, p.stdout + p.stderr
