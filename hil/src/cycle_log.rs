@@ -25,8 +25,10 @@
 //! the zeros after the last record (the file is sized ahead) and a record torn by a crash end
 //! the log. An orderly end truncates the file to its records.
 //!
-//! The file grows by doubling (`ftruncate` and a new mapping); with a known duration it is
-//! sized once, at start-up, so the loop never grows it. A growth is a rare stall of the loop
+//! The file's blocks are allocated before they are mapped (`posix_fallocate`): a full disk is
+//! then an error at start-up or at a growth (a fault, and the safe stop), never a SIGBUS on a
+//! store. The file grows by doubling (`ftruncate`, `posix_fallocate` and a new mapping); with a
+//! known duration it is sized once, at start-up, so the loop never grows it. A growth is a rare stall of the loop
 //! (at 1 kHz and 40 columns, the first after 2^k minutes), and counts as an overrun if it
 //! makes one.
 
@@ -74,6 +76,21 @@ fn header(columns: &[String]) -> (Vec<u8>, usize) {
     }
     let data = h.len();
     (h, data)
+}
+
+/// Sizes `file` to `len` bytes with its blocks allocated: a store into a mapped page of a file
+/// whose blocks the filesystem cannot allocate is a SIGBUS, which would kill the runner without
+/// its safe stop; reserved up front, a full disk is an error here instead (at start-up, or when
+/// the log grows: a fault, and the safe stop).
+fn reserve(file: &File, len: u64) -> io::Result<()> {
+    file.set_len(len)?;
+    let len =
+        libc::off_t::try_from(len).map_err(|_| io::Error::from(io::ErrorKind::InvalidInput))?;
+    // SAFETY: posix_fallocate on a descriptor we own, integer arguments only.
+    match unsafe { libc::posix_fallocate(file.as_raw_fd(), 0, len) } {
+        0 => Ok(()),
+        e => Err(io::Error::from_raw_os_error(e)),
+    }
 }
 
 /// A mapping of the whole file, read-write and shared (the stores go to the page cache).
@@ -147,7 +164,8 @@ impl CycleLog {
         let (h, data) = header(columns);
         let capacity = expected.unwrap_or(DEFAULT_CAPACITY).max(1);
         let len = data as u64 + capacity * 8 * (columns.len() as u64 + 1);
-        file.set_len(len).map_err(|e| err(path, e))?;
+        reserve(&file, len)
+            .map_err(|e| err(path, format!("cannot reserve {len} bytes for the log: {e}")))?;
         let map = Mapping::new(&file, len as usize).map_err(|e| err(path, e))?;
         // SAFETY: the mapping is `len >= h.len()` bytes long and nothing else refers to it.
         unsafe { std::ptr::copy_nonoverlapping(h.as_ptr(), map.ptr, h.len()) };
@@ -175,7 +193,12 @@ impl CycleLog {
     fn grow(&mut self) -> Result<(), LogError> {
         let capacity = self.capacity * 2;
         let len = self.data as u64 + capacity * 8 * (self.columns as u64 + 1);
-        self.file.set_len(len).map_err(|e| err(&self.path, e))?;
+        reserve(&self.file, len).map_err(|e| {
+            err(
+                &self.path,
+                format!("cannot grow the log to {len} bytes: {e}"),
+            )
+        })?;
         self.map = Mapping::new(&self.file, len as usize).map_err(|e| err(&self.path, e))?;
         self.capacity = capacity;
         Ok(())

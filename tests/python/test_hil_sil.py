@@ -193,3 +193,17 @@ def test_log_csv_refuses_what_is_not_a_log(hil_bin, tmp_path):
     assert p.returncode == 2 and str(bad) in p.stderr and "not a uvms-hil cycle log" in p.stderr
     assert p.stderr.count("\n") == 1, p.stderr
     assert not (tmp_path / "notes.csv").exists()
+
+
+def test_log_csv_writes_what_the_run_wrote(hil_bin, controller_fmu, plant_fmu, tmp_path):
+    log = tmp_path / "run.csv"
+    p = sil(hil_bin, controller_fmu, plant_fmu, log, CONFIG, "--duration", "0.5")
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "log: 500 records" in p.stdout, p.stdout
+    p = subprocess.run([hil_bin, "log-csv", str(tmp_path / "run.bin"), "-o", "-"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0 and p.stdout == log.read_text(), p.stderr
+    # a reader that stops early (`| head -1`) is not an error
+    p = subprocess.run(f"'{hil_bin}' log-csv '{tmp_path / 'run.bin'}' -o - | head -1",
+                       shell=True, capture_output=True, text=True)
+    assert p.returncode == 0 and p.stdout.startswith("cycle,t,h,wall,period,") and not p.stderr

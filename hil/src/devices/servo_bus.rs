@@ -10,7 +10,8 @@
 //! ([`ServoBus::velocities`], [`ServoBus::currents`]). Offsets do not apply to either.
 //!
 //! The per-cycle read: input left over from the cycle before (a reply that came after its
-//! deadline) is discarded, the request sent, and the replies collected until every servo has
+//! deadline) is discarded when that transaction ended early or left bytes over (after a
+//! complete one nothing is owed and the drain's system call is skipped), the request sent, and the replies collected until every servo has
 //! answered or the transaction's timeout (`servos.timeout_ms`) has passed; a partial Fast Sync
 //! Read reply is salvaged block by block (each block has its own CRC). A servo that did not
 //! answer keeps its last position (and velocity and current); `servos.max_missed` misses in a
