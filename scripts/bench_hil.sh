@@ -168,9 +168,9 @@ for rate in (1000, 200):
     if own:
         print(f"  runner own time per cycle (device system calls excluded): p50 {own[1]} us, mean {own[2]} us, "
               f"p99 {own[3]} us, max {own[4]} us")
-    alone = re.search(r"without the FMU's step.*?p50 ([\d.]+) us  mean ([\d.]+) us  p99 ([\d.]+) us", text)
+    alone = re.search(r"without the controller FMU's step.*?p50 ([\d.]+) us  mean ([\d.]+) us  p99 ([\d.]+) us", text)
     if alone:
-        print(f"  of it without the FMU's step (the runner's code): p50 {alone[1]} us, mean {alone[2]} us, "
+        print(f"  of it without the controller FMU's step (the runner's code): p50 {alone[1]} us, mean {alone[2]} us, "
               f"p99 {alone[3]} us")
     io = re.search(r"device system calls per cycle: ([\d.]+) calls, time p50 ([\d.]+) us  mean ([\d.]+) us.*?"
                    r"user ([\d.]+) us and system ([\d.]+) us", text)

@@ -506,8 +506,9 @@ pub struct Summary {
     /// The runner's own time per cycle: the wall time from the wake-up to the stored log
     /// record, minus the devices' system calls (module doc).
     pub own: Histogram,
-    /// `own` without the FMU's step (fmi2SetReal, fmi2DoStep, fmi2Get*: the `step` column):
-    /// the runner's code alone (the devices' codecs and drivers, the checks, the log).
+    /// `own` without the controller FMU's step (fmi2SetReal, fmi2DoStep, fmi2Get*: the `step`
+    /// column): the runner's code alone (the devices' codecs and drivers, the checks, the log);
+    /// in SIL the plant FMU's step too.
     pub runner: Histogram,
     /// The time in the devices' system calls per cycle (their waits for replies included).
     pub io: Histogram,
@@ -574,26 +575,36 @@ impl Summary {
             us(self.own.quantile(0.99)),
             us(self.own.max())
         );
+        // no device system call at all: the SIL plant, whose step is then in the rest
+        let sil = self.io_calls == 0;
         let _ = writeln!(
             out,
-            "of it without the FMU's step (the runner's code alone): p50 {:.2} us  mean {:.2} us  p99 {:.1} us",
+            "of it without the controller FMU's step ({}): p50 {:.2} us  mean {:.2} us  p99 {:.1} us",
+            if sil {
+                "the loop, the log and the SIL plant FMU's step"
+            } else {
+                "the runner's code alone"
+            },
             us(self.runner.quantile(0.5)),
             us(self.runner.mean()),
             us(self.runner.quantile(0.99)),
         );
-        let _ = writeln!(
-            out,
-            "device system calls per cycle: {:.2} calls, time p50 {:.1} us  mean {:.1} us (their waits included); the loop thread's CPU: user {:.2} us and system {:.2} us a cycle (getrusage, sampled by the kernel tick: an estimate)",
-            if self.cycles > 0 {
-                self.io_calls as f64 / self.cycles as f64
-            } else {
-                0.0
-            },
-            us(self.io.quantile(0.5)),
-            us(self.io.mean()),
+        let cpu = format!(
+            "the loop thread's CPU: user {:.2} us and system {:.2} us a cycle (getrusage, sampled by the kernel tick: an estimate)",
             per(self.user_sys.0),
             per(self.user_sys.1)
         );
+        if sil {
+            let _ = writeln!(out, "device system calls: none; {cpu}");
+        } else {
+            let _ = writeln!(
+                out,
+                "device system calls per cycle: {:.2} calls, time p50 {:.1} us  mean {:.1} us (their waits included); {cpu}",
+                self.io_calls as f64 / self.cycles.max(1) as f64,
+                us(self.io.quantile(0.5)),
+                us(self.io.mean()),
+            );
+        }
         if !self.devices.is_empty() {
             let list: Vec<String> = self
                 .devices

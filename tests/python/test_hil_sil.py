@@ -53,6 +53,9 @@ def test_sil_equals_the_fmpy_master(hil_bin, controller_fmu, plant_fmu, tmp_path
     p = sil(hil_bin, controller_fmu, plant_fmu, log)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "cycles 6000" in p.stdout and "ending: finished" in p.stdout, p.stdout
+    # no device I/O in SIL: no system call counted, and the plant's step is in the rest
+    assert "device system calls: none" in p.stdout, p.stdout
+    assert "(the loop, the log and the SIL plant FMU's step)" in p.stdout, p.stdout
     got = read_log(log)
     case = paper.Case("section_iv", "RR", sc.Plant())
     want = master.run(controller_fmu, plant_fmu,

@@ -11,6 +11,7 @@ steps the plant FMU in lock-step with the runner's Sync Writes.
   the log complete up to the fault.
 """
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -60,6 +61,11 @@ def test_the_papers_rr_run_against_the_twin(hil_bin, controller_fmu, plant_fmu, 
     print(p.stdout)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "ending: finished" in p.stdout, p.stdout
+    # the summary's split of a cycle: the device system calls counted (about five a cycle: the
+    # Sync Read out, its wait and its reply, the IMU, the Sync Write), the runner's own time
+    calls = float(re.search(r"device system calls per cycle: ([\d.]+) calls", p.stdout)[1])
+    assert 4.0 <= calls <= 8.0, p.stdout
+    assert "of it without the controller FMU's step (the runner's code alone)" in p.stdout
     log = hil_run.read_log(tmp_path / "log.csv")
     ref = hil_run.reference(controller_fmu, plant_fmu, 1.0 / rate_hz, params, 6.0)
     figs = hil_run.compare(log, ref)
