@@ -936,6 +936,14 @@ pub fn run<D: Devices>(
     // the log: the binary file truncated to its records, then the CSV written from it
     let t_log = Instant::now();
     summary.log.0 = log.records();
+    if log.records() >= 200_000 {
+        // (about 0.4 s a 100 000 records of 40 columns) say why the exit waits
+        eprintln!(
+            "uvms-hil: writing the CSV of {} records to {} (the devices are stopped)",
+            log.records(),
+            log_path.display()
+        );
+    }
     let logged = log
         .finish()
         .and_then(|bin| cycle_log::convert(&bin, log_path))
