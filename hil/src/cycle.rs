@@ -519,6 +519,8 @@ pub struct Summary {
     pub user_sys: (f64, f64),
     /// The binary log's records and the time its conversion to CSV took \[s\].
     pub log: (u64, f64),
+    /// Why the CSV was not written, if it was not (the binary log still has the records).
+    pub log_error: Option<String>,
 }
 
 impl Summary {
@@ -613,12 +615,23 @@ impl Summary {
                 .collect();
             let _ = writeln!(out, "devices at the end: {}", list.join(", "));
         }
-        let _ = writeln!(
-            out,
-            "log: {} records, the CSV written from the binary log in {:.1} ms after the loop",
-            self.log.0,
-            self.log.1 * 1e3
-        );
+        match &self.log_error {
+            None => {
+                let _ = writeln!(
+                    out,
+                    "log: {} records, the CSV written from the binary log in {:.1} ms after the loop",
+                    self.log.0,
+                    self.log.1 * 1e3
+                );
+            }
+            Some(e) => {
+                let _ = writeln!(
+                    out,
+                    "log: {} records in the binary log; the CSV was not written ({e}): uvms-hil log-csv writes it",
+                    self.log.0
+                );
+            }
+        }
         let _ = write!(
             out,
             "ending: {}",
@@ -754,7 +767,15 @@ pub fn run<D: Devices>(
         }
         let log = CycleLog::create(&bin, &columns, max_cycles)
             .map_err(|e| Fault::new("log", e.to_string()))?;
+        // The CSV now, with its header only: a path that cannot be written is refused before
+        // anything moves, and a crash leaves this header, not an earlier run's rows.
+        if let Err(e) = std::fs::write(log_path, columns.join(",") + "\n") {
+            log.discard();
+            return Err(Fault::new("log", format!("{}: {e}", log_path.display())));
+        }
         if spec.stop.load(Ordering::Relaxed) {
+            log.discard();
+            let _ = std::fs::remove_file(log_path);
             return Err(Fault::new(
                 "runner",
                 "stopped by a signal during start-up; nothing moved",
@@ -771,6 +792,8 @@ pub fn run<D: Devices>(
     };
     if let Err(f) = devices.enable(&cmd) {
         let _ = devices.stop(config.safety.on_fault);
+        log.discard();
+        let _ = std::fs::remove_file(log_path);
         return Err(f);
     }
 
@@ -794,6 +817,7 @@ pub fn run<D: Devices>(
         io_calls: 0,
         user_sys: (0.0, 0.0),
         log: (0, 0.0),
+        log_error: None,
     };
     let usage0 = thread_usage();
     let start_wall = Instant::now();
@@ -949,7 +973,13 @@ pub fn run<D: Devices>(
         .and_then(|bin| cycle_log::convert(&bin, log_path))
         .map_err(|e| Fault::new("log", e.to_string()));
     summary.log.1 = t_log.elapsed().as_secs_f64();
+    summary.log_error = logged.as_ref().err().map(|f| f.what.clone());
     summary.ending = match (ending, stopped, logged) {
+        // a fault first, and a failed CSV said with it (not dropped)
+        (Ending::Fault(f), _, Err(l)) => Ending::Fault(Fault::new(
+            f.device,
+            format!("{}; and the CSV was not written: {}", f.what, l.what),
+        )),
         (Ending::Fault(f), _, _) => Ending::Fault(f),
         (_, Err(f), _) => Ending::Fault(f),
         (_, _, Err(f)) => Ending::Fault(f),

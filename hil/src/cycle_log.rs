@@ -41,6 +41,18 @@ use std::sync::atomic::{AtomicU64, Ordering};
 const MAGIC: &[u8; 8] = b"UVMSCLG1";
 /// Records a log without a known length starts with (about a minute at 1 kHz).
 const DEFAULT_CAPACITY: u64 = 65_536;
+/// The most records reserved at start-up, whatever the duration (about 17 minutes at 1 kHz,
+/// 380 MB at 45 columns): a longer run grows the file. (With `mlockall` in force a mapping is
+/// locked and populated when it is made.)
+const MAX_INITIAL_CAPACITY: u64 = 1 << 20;
+
+/// The file's length for `capacity` records of `columns` values after `data` header bytes, if
+/// it fits in a `u64` and in this machine's address space.
+fn file_len(data: usize, columns: usize, capacity: u64) -> Option<(u64, usize)> {
+    let record = 8u64.checked_mul(columns as u64 + 1)?;
+    let len = record.checked_mul(capacity)?.checked_add(data as u64)?;
+    Some((len, usize::try_from(len).ok()?))
+}
 
 /// A log error, naming the file.
 #[derive(Debug, thiserror::Error)]
@@ -50,12 +62,22 @@ pub struct LogError {
     pub path: PathBuf,
     /// What went wrong.
     pub what: String,
+    /// The I/O error's kind, when it was one.
+    pub kind: Option<io::ErrorKind>,
 }
 
 fn err(path: &Path, what: impl std::fmt::Display) -> LogError {
     LogError {
         path: path.to_path_buf(),
         what: what.to_string(),
+        kind: None,
+    }
+}
+
+fn io_err(path: &Path, e: io::Error) -> LogError {
+    LogError {
+        kind: Some(e.kind()),
+        ..err(path, e)
     }
 }
 
@@ -154,19 +176,39 @@ impl CycleLog {
         if columns.is_empty() {
             return Err(err(path, "a log needs at least one column"));
         }
+        if let Some(c) = columns.iter().find(|c| c.contains('\n')) {
+            return Err(err(path, format!("a column name with a line break: {c:?}")));
+        }
+        // Not truncated before the lock: another runner's live log (the same log.path) must
+        // not shrink under its mapping, where its next store would be a SIGBUS.
         let file = OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
-            .truncate(true)
+            .truncate(false)
             .open(path)
             .map_err(|e| err(path, e))?;
+        // SAFETY: flock on a descriptor we own, integer arguments only; the lock goes with the
+        // descriptor when the file is closed.
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            return Err(err(
+                path,
+                format!(
+                    "in use by another uvms-hil (or locked: {}); give this run another log.path",
+                    io::Error::last_os_error()
+                ),
+            ));
+        }
+        file.set_len(0).map_err(|e| err(path, e))?;
         let (h, data) = header(columns);
-        let capacity = expected.unwrap_or(DEFAULT_CAPACITY).max(1);
-        let len = data as u64 + capacity * 8 * (columns.len() as u64 + 1);
+        let capacity = expected
+            .unwrap_or(DEFAULT_CAPACITY)
+            .clamp(1, MAX_INITIAL_CAPACITY);
+        let (len, size) = file_len(data, columns.len(), capacity)
+            .ok_or_else(|| err(path, "the log's size does not fit this machine"))?;
         reserve(&file, len)
             .map_err(|e| err(path, format!("cannot reserve {len} bytes for the log: {e}")))?;
-        let map = Mapping::new(&file, len as usize).map_err(|e| err(path, e))?;
+        let map = Mapping::new(&file, size).map_err(|e| err(path, e))?;
         // SAFETY: the mapping is `len >= h.len()` bytes long and nothing else refers to it.
         unsafe { std::ptr::copy_nonoverlapping(h.as_ptr(), map.ptr, h.len()) };
         Ok(CycleLog {
@@ -191,15 +233,16 @@ impl CycleLog {
     }
 
     fn grow(&mut self) -> Result<(), LogError> {
-        let capacity = self.capacity * 2;
-        let len = self.data as u64 + capacity * 8 * (self.columns as u64 + 1);
+        let capacity = self.capacity.saturating_mul(2);
+        let (len, size) = file_len(self.data, self.columns, capacity)
+            .ok_or_else(|| err(&self.path, "the log cannot grow further on this machine"))?;
         reserve(&self.file, len).map_err(|e| {
             err(
                 &self.path,
                 format!("cannot grow the log to {len} bytes: {e}"),
             )
         })?;
-        self.map = Mapping::new(&self.file, len as usize).map_err(|e| err(&self.path, e))?;
+        self.map = Mapping::new(&self.file, size).map_err(|e| err(&self.path, e))?;
         self.capacity = capacity;
         Ok(())
     }
@@ -237,6 +280,13 @@ impl CycleLog {
         Ok(())
     }
 
+    /// A start-up that did not go ahead: the file removed (it has no record).
+    pub fn discard(self) {
+        let CycleLog { map, path, .. } = self;
+        drop(map);
+        let _ = std::fs::remove_file(path);
+    }
+
     /// The orderly end: the file truncated to its records. Returns the path.
     pub fn finish(self) -> Result<PathBuf, LogError> {
         let len = self.data as u64 + self.records * 8 * (self.columns as u64 + 1);
@@ -271,60 +321,108 @@ impl LogData {
     }
 }
 
-/// Reads a log: the records up to the first whose commit word does not match (the end of an
-/// orderly log, or what a crash left). A header that is not this format is an error.
+/// The most bytes of column names a header may claim (a bound on what garbage can allocate).
+const MAX_NAMES_LEN: usize = 1 << 20;
+
+/// A log read as a stream: the header, then one record at a time up to the first whose commit
+/// word does not match (the end of an orderly log, or what a crash left). Memory: one record.
+pub struct Reader<R: Read> {
+    input: R,
+    columns: Vec<String>,
+    record: Vec<u8>,
+    index: u64,
+}
+
+impl<R: Read> Reader<R> {
+    /// Reads the header; a header that is not this format is an error (in words).
+    pub fn new(mut input: R) -> Result<Reader<R>, String> {
+        let not_a_log = || "not a uvms-hil cycle log (no UVMSCLG1 header)".to_string();
+        let mut head = [0u8; 16];
+        input.read_exact(&mut head).map_err(|_| not_a_log())?;
+        if &head[..8] != MAGIC {
+            return Err(not_a_log());
+        }
+        let u32_at = |i: usize| u32::from_le_bytes(head[i..i + 4].try_into().unwrap()) as usize;
+        let (n, names_len) = (u32_at(8), u32_at(12));
+        if n == 0 || names_len > MAX_NAMES_LEN {
+            return Err(format!(
+                "a header of {n} columns and {names_len} name bytes"
+            ));
+        }
+        // the names and the padding to a multiple of 8
+        let mut names = vec![0u8; (16 + names_len).div_ceil(8) * 8 - 16];
+        input.read_exact(&mut names).map_err(|_| {
+            format!("a header of {n} columns and {names_len} name bytes, cut short")
+        })?;
+        let names =
+            std::str::from_utf8(&names[..names_len]).map_err(|e| format!("column names: {e}"))?;
+        let columns: Vec<String> = names
+            .strip_suffix('\n')
+            .unwrap_or(names)
+            .split('\n')
+            .map(String::from)
+            .collect();
+        if columns.len() != n {
+            return Err(format!(
+                "the header says {n} columns and names {}",
+                columns.len()
+            ));
+        }
+        Ok(Reader {
+            input,
+            record: vec![0; 8 * (n + 1)],
+            columns,
+            index: 0,
+        })
+    }
+
+    /// The column names.
+    pub fn columns(&self) -> &[String] {
+        &self.columns
+    }
+
+    /// The next record's values into `out` (one per column); `false` at the end.
+    pub fn next_into(&mut self, out: &mut [f64]) -> io::Result<bool> {
+        match self.input.read_exact(&mut self.record) {
+            Ok(()) => {}
+            Err(e) if e.kind() == io::ErrorKind::UnexpectedEof => return Ok(false),
+            Err(e) => return Err(e),
+        }
+        let n = self.columns.len();
+        let word = |k: usize| u64::from_le_bytes(self.record[8 * k..8 * k + 8].try_into().unwrap());
+        if word(n) != self.index + 1 {
+            return Ok(false);
+        }
+        for (k, o) in out.iter_mut().enumerate().take(n) {
+            *o = f64::from_bits(word(k));
+        }
+        self.index += 1;
+        Ok(true)
+    }
+}
+
+/// Reads a whole log into memory ([`Reader`] streams it).
 pub fn read(path: &Path) -> Result<LogData, LogError> {
-    let mut bytes = Vec::new();
-    File::open(path)
-        .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(|e| err(path, e))?;
-    parse(&bytes).map_err(|what| err(path, what))
+    let file = File::open(path).map_err(|e| err(path, e))?;
+    collect(io::BufReader::new(file)).map_err(|what| err(path, what))
 }
 
 /// [`read`] on bytes.
 pub fn parse(bytes: &[u8]) -> Result<LogData, String> {
-    if bytes.len() < 16 || &bytes[..8] != MAGIC {
-        return Err("not a uvms-hil cycle log (no UVMSCLG1 header)".into());
-    }
-    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap()) as usize;
-    let n = u32_at(8);
-    let names_len = u32_at(12);
-    if n == 0 || 16 + names_len > bytes.len() {
-        return Err(format!(
-            "a header of {n} columns and {names_len} name bytes in {} bytes",
-            bytes.len()
-        ));
-    }
-    let names = std::str::from_utf8(&bytes[16..16 + names_len])
-        .map_err(|e| format!("column names: {e}"))?;
-    let columns: Vec<String> = names
-        .strip_suffix('\n')
-        .unwrap_or(names)
-        .split('\n')
-        .map(String::from)
-        .collect();
-    if columns.len() != n {
-        return Err(format!(
-            "the header says {n} columns and names {}",
-            columns.len()
-        ));
-    }
-    let data = (16 + names_len).div_ceil(8) * 8;
-    let record = 8 * (n + 1);
+    collect(bytes)
+}
+
+fn collect(input: impl Read) -> Result<LogData, String> {
+    let mut r = Reader::new(input)?;
+    let mut row = vec![0.0; r.columns().len()];
     let mut values = Vec::new();
-    let mut at = data;
-    let mut index: u64 = 0;
-    while at + record <= bytes.len() {
-        let word =
-            |k: usize| u64::from_le_bytes(bytes[at + 8 * k..at + 8 * k + 8].try_into().unwrap());
-        if word(n) != index + 1 {
-            break;
-        }
-        values.extend((0..n).map(|k| f64::from_bits(word(k))));
-        index += 1;
-        at += record;
+    while r.next_into(&mut row).map_err(|e| e.to_string())? {
+        values.extend_from_slice(&row);
     }
-    Ok(LogData { columns, values })
+    Ok(LogData {
+        columns: r.columns.clone(),
+        values,
+    })
 }
 
 /// Writes `data` as CSV: a header line of the names, one line a record, each value the
@@ -344,12 +442,42 @@ pub fn write_csv(data: &LogData, out: impl Write) -> io::Result<()> {
     w.flush()
 }
 
-/// Converts the binary log `bin` to the CSV `csv`; returns the number of records.
+/// Streams the binary log `bin` as CSV into `out` (one record in memory at a time); returns
+/// the number of records. Meant for a log whose writer has stopped: a live log's record may be
+/// read before its values are all stored.
+/// `out_name` names the output in errors; a write error keeps its `io::Error` kind (`kind`).
+pub fn convert_into(bin: &Path, out: impl Write, out_name: &Path) -> Result<usize, LogError> {
+    let file = File::open(bin).map_err(|e| err(bin, e))?;
+    let mut r = Reader::new(io::BufReader::new(file)).map_err(|what| err(bin, what))?;
+    let mut w = BufWriter::new(out);
+    let mut row = vec![0.0; r.columns().len()];
+    let mut rows = 0;
+    let write_err = |e: io::Error| io_err(out_name, e);
+    writeln!(w, "{}", r.columns().join(",")).map_err(write_err)?;
+    while r.next_into(&mut row).map_err(|e| err(bin, e))? {
+        for (k, v) in row.iter().enumerate() {
+            if k > 0 {
+                w.write_all(b",").map_err(write_err)?;
+            }
+            write!(w, "{v}").map_err(write_err)?;
+        }
+        w.write_all(b"\n").map_err(write_err)?;
+        rows += 1;
+    }
+    w.flush().map_err(write_err)?;
+    Ok(rows)
+}
+
+/// Converts the binary log `bin` to the CSV `csv` ([`convert_into`]); returns the number of
+/// records.
 pub fn convert(bin: &Path, csv: &Path) -> Result<usize, LogError> {
-    let data = read(bin)?;
+    // the input is checked before the output is created or truncated
+    Reader::new(io::BufReader::new(
+        File::open(bin).map_err(|e| err(bin, e))?,
+    ))
+    .map_err(|what| err(bin, what))?;
     let file = File::create(csv).map_err(|e| err(csv, e))?;
-    write_csv(&data, file).map_err(|e| err(csv, e))?;
-    Ok(data.rows())
+    convert_into(bin, file, csv)
 }
 
 /// Where the binary log of a CSV log path goes: the same name with `.bin` for its extension.
@@ -407,6 +535,67 @@ mod tests {
         let data = data.div_ceil(8) * 8;
         bytes[data + 7 * 24..data + 7 * 24 + 8].copy_from_slice(&9.0f64.to_le_bytes());
         assert_eq!(parse(&bytes).unwrap().rows(), 7);
+    }
+
+    #[test]
+    fn a_huge_duration_is_capped_and_a_live_log_is_not_taken_over() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.bin");
+        // u64::MAX records would overflow the size: the reservation is capped, the log works
+        let mut log = CycleLog::create(&p, &cols(2), Some(u64::MAX)).unwrap();
+        assert_eq!(log.capacity, MAX_INITIAL_CAPACITY);
+        log.record(&[1.0, 2.0]).unwrap();
+        // a second writer of the same file is refused, and the first one's log is intact
+        let e = CycleLog::create(&p, &cols(2), Some(10))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("in use by another uvms-hil"), "{e}");
+        log.record(&[3.0, 4.0]).unwrap();
+        log.finish().unwrap();
+        assert_eq!(read(&p).unwrap().values, vec![1.0, 2.0, 3.0, 4.0]);
+        // once it is closed the path is free again; discard removes the file
+        let log = CycleLog::create(&p, &cols(2), Some(10)).unwrap();
+        log.discard();
+        assert!(!p.exists());
+        // a column name with a line break would make the header unreadable
+        assert!(CycleLog::create(&p, &["a\nb".to_string()], None).is_err());
+        assert_eq!(file_len(24, usize::MAX / 8, 2), None);
+    }
+
+    #[test]
+    fn streamed_csv_equals_the_in_memory_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.bin");
+        let mut log = CycleLog::create(&p, &cols(3), Some(3)).unwrap();
+        for i in 0..7 {
+            let x = f64::from(i) * 0.1;
+            log.record(&[x, -x, 1e-9 * x]).unwrap();
+        }
+        log.finish().unwrap();
+        let mut streamed = Vec::new();
+        assert_eq!(
+            convert_into(&p, &mut streamed, Path::new("mem")).unwrap(),
+            7
+        );
+        let mut whole = Vec::new();
+        write_csv(&read(&p).unwrap(), &mut whole).unwrap();
+        assert_eq!(streamed, whole);
+        // the output's errors name the output and keep their kind
+        struct Closed;
+        impl Write for Closed {
+            fn write(&mut self, _: &[u8]) -> io::Result<usize> {
+                Err(io::ErrorKind::BrokenPipe.into())
+            }
+            fn flush(&mut self) -> io::Result<()> {
+                Ok(())
+            }
+        }
+        let e = convert_into(&p, Closed, Path::new("pipe")).unwrap_err();
+        assert_eq!(
+            (e.path.as_path(), e.kind),
+            (Path::new("pipe"), Some(io::ErrorKind::BrokenPipe))
+        );
     }
 
     #[test]

@@ -48,6 +48,9 @@ pub fn monotonic_ns() -> u64 {
 }
 
 /// Runs `call` (one system call) and adds its duration and one call to this thread's totals.
+/// The call's `errno` survives: the clock reading after it does not set `errno` when it
+/// succeeds (CLOCK_MONOTONIC always does), and the thread-local counters make no system call,
+/// so `io::Error::last_os_error()` after `timed` is the call's.
 #[inline]
 pub fn timed<R>(call: impl FnOnce() -> R) -> R {
     let t0 = monotonic_ns();

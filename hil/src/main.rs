@@ -171,12 +171,12 @@ fn log_csv(bin: &Path, output: Option<PathBuf>) -> Result<ExitCode, String> {
         ));
     }
     if csv.as_os_str() == "-" {
-        let data = uvms_hil::cycle_log::read(bin).map_err(|e| e.to_string())?;
-        return match uvms_hil::cycle_log::write_csv(&data, std::io::stdout().lock()) {
-            Ok(()) => Ok(ExitCode::SUCCESS),
+        let out = Path::new("standard output");
+        return match uvms_hil::cycle_log::convert_into(bin, std::io::stdout().lock(), out) {
+            Ok(_) => Ok(ExitCode::SUCCESS),
             // a closed pipe (`| head`) is the reader's choice, not an error
-            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(ExitCode::SUCCESS),
-            Err(e) => Err(format!("standard output: {e}")),
+            Err(e) if e.kind == Some(std::io::ErrorKind::BrokenPipe) => Ok(ExitCode::SUCCESS),
+            Err(e) => Err(e.to_string()),
         };
     }
     let rows = uvms_hil::cycle_log::convert(bin, &csv).map_err(|e| e.to_string())?;

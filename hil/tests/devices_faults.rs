@@ -445,9 +445,8 @@ fn an_enable_that_fails_switches_the_torque_off_again() {
         .all(|s| s.table[64] == 0));
 }
 
-/// A reply that comes after the timeout is dropped at the next group read, not taken for that
-/// cycle's reply (the drain before a Sync Read runs after an incomplete one; after a complete
-/// one it is skipped, and this is what would catch a skip at the wrong time).
+/// A reply that comes after the timeout is dropped at the next group read (the drain before
+/// every Sync Read), not taken for that cycle's reply.
 #[test]
 fn a_reply_after_the_timeout_does_not_pass_for_the_next_cycles() {
     let rig = Rig::new();
@@ -487,7 +486,7 @@ fn a_reply_after_the_timeout_does_not_pass_for_the_next_cycles() {
     assert_ne!(at_b, at_a, "the stale reply was taken for this cycle's");
     assert!(tb.bus().stats().late_bytes > before.late_bytes);
     tb.write(0.0, 0.05, &command([0.0; 3])).expect("write");
-    // and the cycle after reads B again, its drain skipped
+    // and the cycle after reads B again
     let _ = rig.bus.log_after(Duration::from_millis(20));
     set_ticks(2048 - 300);
     tb.read(0.0, &mut r).expect("a complete cycle");

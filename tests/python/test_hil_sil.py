@@ -163,7 +163,9 @@ def test_a_kill_loses_at_most_the_cycle_in_progress(hil_bin, controller_fmu, pla
     proc.kill()
     proc.communicate(timeout=30)
     assert proc.returncode == -signal.SIGKILL
-    assert not log.exists()  # the CSV is written at the end, which never came
+    # the CSV has its header only (written at start-up; its rows come at the end, which
+    # never came): not an earlier run's rows
+    assert log.read_text().count("\n") == 1 and log.read_text().startswith("cycle,t,h,")
     # the file is still its start-up size (room for 30 s): the records end at the first
     # commit word that does not match
     p = subprocess.run([hil_bin, "log-csv", str(bin_log)], capture_output=True, text=True)
@@ -210,3 +212,26 @@ def test_log_csv_writes_what_the_run_wrote(hil_bin, controller_fmu, plant_fmu, t
     p = subprocess.run(f"'{hil_bin}' log-csv '{tmp_path / 'run.bin'}' -o - | head -1",
                        shell=True, capture_output=True, text=True)
     assert p.returncode == 0 and p.stdout.startswith("cycle,t,h,wall,period,") and not p.stderr
+
+
+def test_a_second_run_on_the_same_log_is_refused(hil_bin, controller_fmu, plant_fmu, tmp_path):
+    log = tmp_path / "shared.csv"
+    first = subprocess.Popen([hil_bin, "sil", "--config", str(CONFIG), "--fmu", controller_fmu,
+                              "--plant", plant_fmu, "--log", str(log), "--realtime",
+                              "--duration", "30"], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 20
+        while not (tmp_path / "shared.bin").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        p = sil(hil_bin, controller_fmu, plant_fmu, log)
+        assert p.returncode == 2 and "in use by another uvms-hil" in p.stderr, p.stderr
+        assert str(tmp_path / "shared.bin") in p.stderr and p.stderr.count("\n") == 1
+        assert first.poll() is None, "the first run must go on"
+    finally:
+        first.send_signal(signal.SIGTERM)
+        out, err = first.communicate(timeout=30)
+    assert first.returncode == 0 and "ending: stopped (signal)" in out, out + err
+    got = read_log(log)
+    assert got["cycle"] == [float(k) for k in range(len(got["cycle"]))] and len(got["cycle"]) > 200

@@ -10,8 +10,7 @@
 //! ([`ServoBus::velocities`], [`ServoBus::currents`]). Offsets do not apply to either.
 //!
 //! The per-cycle read: input left over from the cycle before (a reply that came after its
-//! deadline) is discarded when that transaction ended early or left bytes over (after a
-//! complete one nothing is owed and the drain's system call is skipped), the request sent, and the replies collected until every servo has
+//! deadline) is discarded (every cycle: see `collect`), the request sent, and the replies collected until every servo has
 //! answered or the transaction's timeout (`servos.timeout_ms`) has passed; a partial Fast Sync
 //! Read reply is salvaged block by block (each block has its own CRC). A servo that did not
 //! answer keeps its last position (and velocity and current); `servos.max_missed` misses in a
@@ -231,9 +230,6 @@ pub struct ServoBus {
     crc_pos: usize,
     crc_sum: u64,
     max_crc: u32,
-    /// Whether the next group read drains the input first: after anything but a complete
-    /// group read with nothing left over (see `collect`).
-    drain_next: bool,
     last_crc_id: Option<u8>,
     goals: [i32; MAX_JOINTS],
     goals_sent: bool,
@@ -304,7 +300,6 @@ impl ServoBus {
             crc_pos: 0,
             crc_sum: 0,
             max_crc: config.max_crc_errors,
-            drain_next: true,
             last_crc_id: None,
             goals: [0; MAX_JOINTS],
             goals_sent: false,
@@ -408,7 +403,6 @@ impl ServoBus {
             .map_err(|e| self.io_fault("read", e))?;
         self.stats.late_bytes += late as u64;
         self.decoder.clear();
-        self.drain_next = true; // a reply to it may still come after it returns
         self.port
             .write_all(&self.tx[..len], timeout)
             .map_err(|e| self.io_fault("write", e))?;
@@ -697,18 +691,18 @@ impl ServoBus {
     fn collect(&mut self) -> Result<(), Fault> {
         // Bytes still queued can only be the tail of a transaction that ended early (a reply
         // after the timeout, a stray packet): drop them, or they would pass for this cycle's
-        // replies. After a complete transaction with nothing left over nothing is owed, and
-        // the drain's read(2), which would only hear EAGAIN, is skipped.
-        if self.drain_next {
-            let late = self
-                .port
-                .discard_input(&mut self.rx)
-                .map_err(|e| self.io_fault("read", e))?;
-            self.stats.late_bytes += late as u64;
-        }
+        // replies. Every cycle, even after a complete transaction: a reply of cycle k that
+        // comes after cycle k+1's drain completes k+1's plan with a stale position, and k+1's
+        // own reply then waits in the queue; only a drain in k+2 ends that. (Skipping the
+        // drain after complete transactions saved one read(2) a cycle and kept such a servo
+        // one cycle stale for good.)
+        let late = self
+            .port
+            .discard_input(&mut self.rx)
+            .map_err(|e| self.io_fault("read", e))?;
+        self.stats.late_bytes += late as u64;
         self.decoder.clear();
         self.plan.begin_cycle();
-        self.drain_next = true; // until this transaction is seen complete
         self.port
             .write_all(&self.request[..self.request_len], self.timeout)
             .map_err(|e| self.io_fault("write", e))?;
@@ -748,7 +742,6 @@ impl ServoBus {
         if self.fast && !self.plan.is_complete() {
             self.plan.salvage_fast(self.decoder.pending());
         }
-        self.drain_next = !self.plan.is_complete() || !self.decoder.pending().is_empty();
         Ok(())
     }
 
