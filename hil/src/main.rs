@@ -92,16 +92,8 @@ enum Command {
         /// Run this long [s], instead of loop.duration_s (absent: until Ctrl-C / SIGTERM).
         #[arg(long, value_name = "SECONDS")]
         duration: Option<f64>,
-        /// The servo bus' serial port, instead of servos.port (and of a ports file).
-        #[arg(long, value_name = "PORT")]
-        servo_port: Option<PathBuf>,
-        /// The IMU's serial port, instead of imu.port (and of a ports file).
-        #[arg(long, value_name = "PORT")]
-        imu_port: Option<PathBuf>,
-        /// The digital twin's ports file (python -m uvms_twin --ports-file FILE), instead of
-        /// the configuration's twin.ports_file: the servo and IMU ports and the sysfs root.
-        #[arg(long, value_name = "FILE")]
-        ports_file: Option<PathBuf>,
+        #[command(flatten)]
+        ports: Ports,
     },
     /// Validate a configuration and load the FMUs it names; check every mapped variable and
     /// the device sections. Nothing runs, nothing moves. With --ping, also open the ports,
@@ -118,15 +110,8 @@ enum Command {
         /// Also check the devices on their ports (reads only, nothing moves).
         #[arg(long)]
         ping: bool,
-        /// The servo bus' serial port, instead of servos.port (and of a ports file).
-        #[arg(long, value_name = "PORT")]
-        servo_port: Option<PathBuf>,
-        /// The IMU's serial port, instead of imu.port (and of a ports file).
-        #[arg(long, value_name = "PORT")]
-        imu_port: Option<PathBuf>,
-        /// The digital twin's ports file, instead of the configuration's twin.ports_file.
-        #[arg(long, value_name = "FILE")]
-        ports_file: Option<PathBuf>,
+        #[command(flatten)]
+        ports: Ports,
     },
     /// Convert a binary per-cycle log (the .bin the loop writes next to its CSV) to CSV: every
     /// record up to the last complete one, so also what a crash or a kill left. Exits 0 on
@@ -184,10 +169,18 @@ fn log_csv(bin: &Path, output: Option<PathBuf>) -> Result<ExitCode, String> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The command line's port overrides.
+/// The command line's port overrides (`run` and `check`).
+#[derive(clap::Args)]
 struct Ports {
+    /// The servo bus' serial port, instead of servos.port (and of a ports file).
+    #[arg(long = "servo-port", value_name = "PORT")]
     servo: Option<PathBuf>,
+    /// The IMU's serial port, instead of imu.port (and of a ports file).
+    #[arg(long = "imu-port", value_name = "PORT")]
     imu: Option<PathBuf>,
+    /// The digital twin's ports file (python -m uvms_twin --ports-file FILE), instead of the
+    /// configuration's twin.ports_file: the servo and IMU ports and the sysfs root.
+    #[arg(long = "ports-file", value_name = "FILE")]
     file: Option<PathBuf>,
 }
 
@@ -537,33 +530,15 @@ fn main() -> ExitCode {
             config,
             fmu,
             ping,
-            servo_port,
-            imu_port,
-            ports_file,
-        } => {
-            let ports = Ports {
-                servo: servo_port,
-                imu: imu_port,
-                file: ports_file,
-            };
-            check(&config, fmu, ping, &ports).map(|()| ExitCode::SUCCESS)
-        }
+            ports,
+        } => check(&config, fmu, ping, &ports).map(|()| ExitCode::SUCCESS),
         Command::Run {
             config,
             fmu,
             log,
             duration,
-            servo_port,
-            imu_port,
-            ports_file,
-        } => {
-            let ports = Ports {
-                servo: servo_port,
-                imu: imu_port,
-                file: ports_file,
-            };
-            run(&config, fmu, log, duration, &ports)
-        }
+            ports,
+        } => run(&config, fmu, log, duration, &ports),
         Command::Sil {
             config,
             fmu,

@@ -299,12 +299,6 @@ impl Imu {
             }
             std::thread::sleep(Duration::from_millis(1));
         }
-        let xdis = |l: &[u16]| {
-            l.iter()
-                .map(|x| format!("{x:#06x}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
         let s = self.latest.unwrap_or(Sample {
             pitch: 0.0,
             pitch_rate: 0.0,
@@ -328,7 +322,7 @@ impl Imu {
             ),
             Outcome::Verified { packets } => format!(
                 "verified, nothing written: the stream carries {} ({packets} packets)",
-                xdis(&required)
+                xdi_list(&required)
             ),
         };
         Ok(format!(
@@ -355,12 +349,6 @@ impl Imu {
             }
             std::thread::sleep(Duration::from_millis(1));
         }
-        let hex = |l: &[u16]| {
-            l.iter()
-                .map(|x| format!("{x:#06x}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
         if self.stats.packets == 0 {
             return Err(self.timeout_fault("no MTData2 stream"));
         }
@@ -372,7 +360,7 @@ impl Imu {
         let carries = format!(
             "{} MTData2 packets carrying {}",
             self.stats.packets,
-            hex(self.seen.as_slice())
+            xdi_list(self.seen.as_slice())
         );
         if missing.is_empty() {
             return Ok(format!(
@@ -385,13 +373,13 @@ impl Imu {
                 self.label.clone(),
                 format!(
                     "{carries}, not {} (imu.setup = \"verify\" writes nothing: configure the outputs with MT Manager, or set imu.setup = \"configure\")",
-                    hex(&missing)
+                    xdi_list(&missing)
                 ),
             )),
             ImuSetup::Configure => Ok(format!(
                 "{}: {carries}; {} missing, which `run` configures (imu.setup = \"configure\")",
                 self.label,
-                hex(&missing)
+                xdi_list(&missing)
             )),
         }
     }
@@ -413,4 +401,12 @@ impl AttitudeSensor for Imu {
     fn read(&mut self) -> Result<Sample, Fault> {
         Imu::read(self)
     }
+}
+
+/// XDIs as a person reads them in a start-up line: `0x2030, 0x8020`.
+fn xdi_list(l: &[u16]) -> String {
+    l.iter()
+        .map(|x| format!("{x:#06x}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }

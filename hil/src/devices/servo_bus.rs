@@ -394,14 +394,21 @@ impl ServoBus {
         }
     }
 
-    /// Sends `self.tx[..len]` and waits for the status packet of `id`, at most `timeout`; `None`
-    /// when it does not come.
-    fn transact(&mut self, len: usize, id: u8, timeout: Duration) -> Result<Option<Status>, Fault> {
+    /// Discards the input queued now (the tail of a transaction that ended early), counted as
+    /// late bytes.
+    fn drain(&mut self) -> Result<(), Fault> {
         let late = self
             .port
             .discard_input(&mut self.rx)
             .map_err(|e| self.io_fault("read", e))?;
         self.stats.late_bytes += late as u64;
+        Ok(())
+    }
+
+    /// Sends `self.tx[..len]` and waits for the status packet of `id`, at most `timeout`; `None`
+    /// when it does not come.
+    fn transact(&mut self, len: usize, id: u8, timeout: Duration) -> Result<Option<Status>, Fault> {
+        self.drain()?;
         self.decoder.clear();
         self.port
             .write_all(&self.tx[..len], timeout)
@@ -696,11 +703,7 @@ impl ServoBus {
         // own reply then waits in the queue; only a drain in k+2 ends that. (Skipping the
         // drain after complete transactions saved one read(2) a cycle and kept such a servo
         // one cycle stale for good.)
-        let late = self
-            .port
-            .discard_input(&mut self.rx)
-            .map_err(|e| self.io_fault("read", e))?;
-        self.stats.late_bytes += late as u64;
+        self.drain()?;
         self.decoder.clear();
         self.plan.begin_cycle();
         self.port
