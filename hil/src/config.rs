@@ -164,29 +164,193 @@ impl Default for LogConfig {
     }
 }
 
-/// What a safe stop does with the servos (`[safety] on_fault`).
+/// What a stop does with the servos (`[safety] on_fault`, `on_exit`, `on_death`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum OnFault {
-    /// Keep the last goal positions, torque on.
+    /// Keep the last goal positions with the torque on for `safety.hold_s`, then switch the
+    /// torque off.
     Hold,
-    /// Switch the torque off.
+    /// Switch the torque off at once.
     TorqueOff,
 }
 
-/// Safety (`[safety]`).
+/// What a goal beyond `safety.max_speed` or `safety.max_accel` does (`[safety] on_limit`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OnLimit {
+    /// The goal is moved to the nearest one inside the limits, sent, and counted.
+    Clamp,
+    /// The goal is not sent; the run stops with a fault naming the joint.
+    Fault,
+}
+
+/// A number that must be positive and finite (parsed as such: a bad value names its field).
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Deserialize)]
+#[serde(try_from = "f64")]
+pub struct Positive(f64);
+
+impl Positive {
+    /// The value.
+    pub const fn get(self) -> f64 {
+        self.0
+    }
+    /// `v`, which the caller knows to be positive and finite (for defaults).
+    const fn known(v: f64) -> Positive {
+        Positive(v)
+    }
+}
+
+impl TryFrom<f64> for Positive {
+    type Error = String;
+    fn try_from(v: f64) -> Result<Self, Self::Error> {
+        if v.is_finite() && v > 0.0 {
+            Ok(Positive(v))
+        } else {
+            Err(format!("must be positive and finite, got {v}"))
+        }
+    }
+}
+
+/// A number that must be zero or positive, and finite.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Deserialize)]
+#[serde(try_from = "f64")]
+pub struct NonNegative(f64);
+
+impl NonNegative {
+    /// The value.
+    pub const fn get(self) -> f64 {
+        self.0
+    }
+}
+
+impl TryFrom<f64> for NonNegative {
+    type Error = String;
+    fn try_from(v: f64) -> Result<Self, Self::Error> {
+        if v.is_finite() && v >= 0.0 {
+            Ok(NonNegative(v))
+        } else {
+            Err(format!("must be zero or positive, and finite, got {v}"))
+        }
+    }
+}
+
+/// The servos' Bus Watchdog (98) in milliseconds: a multiple of its 20 ms unit from 20 to
+/// 2540 ms (1..=127 units).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(try_from = "i64")]
+pub struct BusWatchdogMs(u32);
+
+impl BusWatchdogMs {
+    /// The register's value (20 ms units, 1..=127).
+    pub const fn units(self) -> u8 {
+        (self.0 / 20) as u8
+    }
+    /// Milliseconds.
+    pub const fn ms(self) -> u32 {
+        self.0
+    }
+}
+
+impl TryFrom<i64> for BusWatchdogMs {
+    type Error = String;
+    fn try_from(v: i64) -> Result<Self, Self::Error> {
+        if (20..=2540).contains(&v) && v % 20 == 0 {
+            Ok(BusWatchdogMs(v as u32))
+        } else {
+            Err(format!(
+                "must be a multiple of 20 ms (the register's unit) from 20 to 2540, got {v}"
+            ))
+        }
+    }
+}
+
+/// A count that must be at least 1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Deserialize)]
+#[serde(try_from = "i64")]
+pub struct AtLeastOne(u32);
+
+impl AtLeastOne {
+    /// The value.
+    pub const fn get(self) -> u32 {
+        self.0
+    }
+}
+
+impl TryFrom<i64> for AtLeastOne {
+    type Error = String;
+    fn try_from(v: i64) -> Result<Self, Self::Error> {
+        match u32::try_from(v) {
+            Ok(n) if (1..=1_000_000).contains(&n) => Ok(AtLeastOne(n)),
+            _ => Err(format!("must be 1 to 1000000, got {v}")),
+        }
+    }
+}
+
+/// Safety (`[safety]`): how the runner stops, and the bounds its monitors hold
+/// ([`crate::safety`] has the monitors; `docs/hil.md` the table of hazards).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SafetyConfig {
-    /// What every stop does (after a fault, on Ctrl-C or SIGTERM, and at the end of the run):
-    /// hold the last goal with torque on, or switch the torque off. Default hold.
+    /// What the stop after a fault does. Default hold (for `hold_s`, then torque off).
     pub on_fault: OnFault,
+    /// What the orderly end does (the duration reached, Ctrl-C, SIGTERM, SIGHUP, SIGQUIT).
+    /// Default hold (for `hold_s`, then torque off).
+    pub on_exit: OnFault,
+    /// What happens when the runner dies or hangs (a kill, a crash, a second Ctrl-C, a cycle
+    /// stalled longer than `stall_ms`): the guardian process and the emergency paths either
+    /// switch the torque off (default), or let the servos hold (their Bus Watchdog stops them)
+    /// for `hold_s` and then switch it off.
+    pub on_death: OnFault,
+    /// How long a hold lasts before the torque goes off \[s\]. Default 3.
+    pub hold_s: NonNegative,
+    /// A cycle (a read, an FMU step, a write) that has not ended this long after it began
+    /// \[ms\] is a stall: the torque goes off (`on_death`) and the runner exits. Default 100.
+    pub stall_ms: Positive,
+    /// The servos' Bus Watchdog \[ms\]: a servo that hears no instruction for this long stops
+    /// on its own. Armed after Torque Enable. Default 100.
+    pub bus_watchdog_ms: BusWatchdogMs,
+    /// The most periods one FMU step may cover: a cycle that starts later than that after
+    /// the previous one is a fault, and the step is not taken. Default 3.
+    pub max_late_periods: AtLeastOne,
+    /// This many cycles in a row that end after the next deadline (overruns) is a fault.
+    /// Default 5.
+    pub max_overruns: AtLeastOne,
+    /// The farthest the FMU's first command may be from the measured start position, per
+    /// joint \[rad\]. Default 0.05.
+    pub max_start_error: Positive,
+    /// The fastest a goal may move, per joint \[rad/s\]; also written to the servos as their
+    /// Profile Velocity. Default 2.
+    pub max_speed: Positive,
+    /// The largest change of a goal's speed, per joint \[rad/s²\]; also written to the servos
+    /// as their Profile Acceleration. Default 20.
+    pub max_accel: Positive,
+    /// A goal beyond `max_speed` or `max_accel`: clamped (default) or a fault.
+    pub on_limit: OnLimit,
+    /// The largest |q_meas − q_cmd| of a joint, between the goal sent in one cycle and the
+    /// position read in the next \[rad\], that may last `tracking_time_s`. Default 0.3.
+    pub max_tracking_error: Positive,
+    /// How long the tracking error may stay above its bound \[s\]. Default 0.25.
+    pub tracking_time_s: Positive,
 }
 
 impl Default for SafetyConfig {
     fn default() -> Self {
         SafetyConfig {
             on_fault: OnFault::Hold,
+            on_exit: OnFault::Hold,
+            on_death: OnFault::TorqueOff,
+            hold_s: NonNegative(3.0),
+            stall_ms: Positive::known(100.0),
+            bus_watchdog_ms: BusWatchdogMs(100),
+            max_late_periods: AtLeastOne(3),
+            max_overruns: AtLeastOne(5),
+            max_start_error: Positive::known(0.05),
+            max_speed: Positive::known(2.0),
+            max_accel: Positive::known(20.0),
+            on_limit: OnLimit::Clamp,
+            max_tracking_error: Positive::known(0.3),
+            tracking_time_s: Positive::known(0.25),
         }
     }
 }
@@ -386,9 +550,38 @@ pub struct ServosConfig {
     /// the model's e-Manual). Used only with `"current"` in `present`.
     #[serde(default = "default_current_unit_ma")]
     pub current_unit_ma: f64,
+    /// How much older than this cycle's request a reply's Realtime Tick may be before the
+    /// reply is refused as an earlier request's \[ms\], 1.5 to 50 (see
+    /// [`crate::safety::freshness`]). Default 2.5.
+    #[serde(default = "default_freshness_ms")]
+    pub freshness_ms: f64,
+    /// The Model Numbers (address 0) the runner may drive; a servo of another model is refused
+    /// at start-up by name. Default: the X430 and X540 models, whose control table the runner
+    /// implements ([`DEFAULT_MODELS`]).
+    #[serde(default = "default_models")]
+    pub models: Vec<u16>,
     /// One entry per joint, in the order of `[[joints]]`.
     #[serde(default)]
     pub joint: Vec<ServoJoint>,
+}
+
+/// The Model Numbers of the X430 and X540 series (XH430-W350 1000, XH430-W210 1010, XM430-W350
+/// 1020, XM430-W210 1030, XH430-V350 1040, XH430-V210 1050, XL430-W250 1060, XC430-W150 1070,
+/// XC430-W240 1080, 2XL430-W250 1090, XH540-W270 1100, XH540-W150 1110, XM540-W270 1120,
+/// XM540-W150 1130, XH540-V270 1140, XH540-V150 1150, 2XC430-W250 1160), the family whose
+/// control table [`crate::dynamixel::control_table`] has. The X330 series shares the addresses
+/// the runner uses; add its numbers to `servos.models` after checking its e-Manual page.
+pub const DEFAULT_MODELS: [u16; 17] = [
+    1000, 1010, 1020, 1030, 1040, 1050, 1060, 1070, 1080, 1090, 1100, 1110, 1120, 1130, 1140, 1150,
+    1160,
+];
+
+fn default_freshness_ms() -> f64 {
+    2.5
+}
+
+fn default_models() -> Vec<u16> {
+    DEFAULT_MODELS.to_vec()
 }
 
 /// The items of `servos.present`, in the order the control table has them.
@@ -618,7 +811,7 @@ impl Config {
     pub fn from_toml(text: &str, file: &Path, base: &Path) -> Result<Config, ConfigError> {
         let mut c: Config = toml::from_str(text).map_err(|e| ConfigError {
             file: file.to_path_buf(),
-            field: unknown_key(text, e.message(), e.span()),
+            field: unknown_key(text, e.message(), e.span()).or_else(|| key_at(text, e.span())),
             reason: e.message().to_string() + &location(text, e.span()),
         })?;
         c.base = base.to_path_buf();
@@ -822,6 +1015,18 @@ impl Config {
                 if v == 0 {
                     return err(name, "must be at least 1".into());
                 }
+            }
+            if !(s.freshness_ms.is_finite() && (1.5..=50.0).contains(&s.freshness_ms)) {
+                return err(
+                    "servos.freshness_ms",
+                    format!("must be 1.5 to 50 ms, got {}", s.freshness_ms),
+                );
+            }
+            if s.models.is_empty() {
+                return err(
+                    "servos.models",
+                    "must list at least one Model Number".into(),
+                );
             }
             if !(1..=100_000).contains(&s.crc_window) {
                 return err(
@@ -1075,6 +1280,34 @@ fn unknown_key(text: &str, message: &str, span: Option<std::ops::Range<usize>>) 
     })
 }
 
+/// The dotted key whose value starts at a byte span (`safety.max_speed`), for an error about
+/// that value: the key on the span's line and the table header above it.
+fn key_at(text: &str, span: Option<std::ops::Range<usize>>) -> Option<String> {
+    let start = span?.start.min(text.len());
+    let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+    let line = &text[line_start..start];
+    let key = line.split('=').next()?.trim();
+    if key.is_empty() || key.starts_with('[') || !line.contains('=') {
+        return None;
+    }
+    let table = text[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('['))
+        .map(|l| {
+            let l = l.split('#').next().unwrap_or("").trim();
+            l.trim_start_matches('[')
+                .trim_end_matches(']')
+                .trim()
+                .to_string()
+        });
+    Some(match table {
+        Some(t) if !t.is_empty() => format!("{t}.{key}"),
+        _ => key.to_string(),
+    })
+}
+
 /// " (line L, column C)" of a byte span, for TOML errors.
 fn location(text: &str, span: Option<std::ops::Range<usize>>) -> String {
     let Some(span) = span else {
@@ -1265,11 +1498,18 @@ port = "/dev/ttyUSB1"
             ("[servos]\n", "[servos]\npresent = [\"position\", \"current\", \"current\"]\n", "x.toml: servos.present[2]: \"current\" is also servos.present[1]"),
             ("[servos]\n", "[servos]\npresent = [\"velocity\"]\n", "x.toml: servos.present: must list \"position\" (every cycle reads it), got [\"velocity\"]"),
             ("[servos]\n", "[servos]\npresent = []\n", "x.toml: servos.present: must list \"position\""),
-            ("[servos]\n", "[servos]\npresent = \"position\"\n", "x.toml: invalid type: string \"position\", expected a sequence"),
+            ("[servos]\n", "[servos]\npresent = \"position\"\n", "x.toml: servos.present: invalid type: string \"position\", expected a sequence"),
             ("[servos]\n", "[servos]\ncurrent_unit_ma = 0\n", "x.toml: servos.current_unit_ma: must be 0.01 to 100 mA per unit (2.69 on XM430/XM540), got 0"),
             ("[servos]\n", "[servos]\ncurrent_unit_ma = 0.00269\n", "x.toml: servos.current_unit_ma: must be 0.01 to 100"),
             ("[servos]\n", "[servos]\ncurrent_unit_ma = nan\n", "x.toml: servos.current_unit_ma: must be 0.01 to 100"),
-            ("[imu]\n", "[imu]\nsetup = \"auto\"\n", "x.toml: unknown variant `auto`"),
+            ("[imu]\n", "[imu]\nsetup = \"auto\"\n", "x.toml: imu.setup: unknown variant `auto`"),
+            ("[servos]\n", "[servos]\nmodels = []\n", "x.toml: servos.models: must list at least one Model Number"),
+            ("[servos]\n", "[servos]\nfreshness_ms = 0.5\n", "x.toml: servos.freshness_ms: must be 1.5 to 50 ms, got 0.5"),
+            ("[servos]\n", "[safety]\nmax_speed = -1.0\n[servos]\n", "x.toml: safety.max_speed: must be positive and finite, got -1"),
+            ("[servos]\n", "[safety]\nbus_watchdog_ms = 30\n[servos]\n", "x.toml: safety.bus_watchdog_ms: must be a multiple of 20 ms"),
+            ("[servos]\n", "[safety]\nmax_late_periods = 0\n[servos]\n", "x.toml: safety.max_late_periods: must be 1 to 1000000, got 0"),
+            ("[servos]\n", "[safety]\nhold_s = nan\n[servos]\n", "x.toml: safety.hold_s: must be zero or positive, and finite, got NaN"),
+            ("[servos]\n", "[safety]\non_exit = \"drop\"\n[servos]\n", "x.toml: safety.on_exit: unknown variant `drop`"),
         ] {
             let text = all.replacen(from, to, 1);
             let e = parse(&text).unwrap_err().to_string();

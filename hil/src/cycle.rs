@@ -33,6 +33,9 @@ use crate::config::{Config, OnFault, ParamValue};
 use crate::cycle_log::{self, CycleLog};
 use crate::fmu_host::{Causality, Fmu, Instance, ValueReference, VariableType};
 use crate::io_meter::{self, monotonic_ns};
+use crate::safety::emergency;
+use crate::safety::guardian::{Phase, SharedState};
+use crate::safety::monitors::{check_start, LateMonitor, MotionLimiter, TrackingMonitor};
 
 /// Most joints a configuration may have (the buffers are fixed arrays).
 pub const MAX_JOINTS: usize = 8;
@@ -59,43 +62,38 @@ pub struct Command {
     pub qd: [f64; MAX_JOINTS],
 }
 
-/// A fault: the device (or `controller`) and what happened, on one line.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Fault {
-    /// Which device, or `controller` for the FMU, or `runner`.
-    pub device: String,
-    /// What happened.
-    pub what: String,
-}
+pub use crate::safety::{Fault, Source};
 
-impl std::fmt::Display for Fault {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}: {}", self.device, self.what)
-    }
-}
-
-impl Fault {
-    /// A fault of `device`.
-    pub fn new(device: impl Into<String>, what: impl Into<String>) -> Self {
-        Fault {
-            device: device.into(),
-            what: what.into(),
-        }
-    }
+/// How a stop goes: what it does, and whether the bus can still be used.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopPlan {
+    /// Hold (for `hold_s`, then torque off) or torque off.
+    pub how: OnFault,
+    /// The hold's length \[s\].
+    pub hold_s: f64,
+    /// False after a fault of the bus itself: nothing more can be sent or confirmed.
+    pub bus_usable: bool,
 }
 
 /// The devices the loop drives: the testbed's servos and IMU, or the SIL plant.
 pub trait Devices {
     /// Start-up, nothing moving yet: the first reading (devices found, the stream there).
     fn start(&mut self) -> Result<Reading, Fault>;
+    /// Just before motion: the positions read again into `out` (the FMU's initialization may
+    /// have taken long), so that the start checks compare the first command with where the arm
+    /// is now. Default: `out` as it is.
+    fn confirm_start(&mut self, _out: &mut Reading) -> Result<(), Fault> {
+        Ok(())
+    }
     /// Motion on (torque enable), with the command the FMU gives after its initialization.
     fn enable(&mut self, first: &Command) -> Result<(), Fault>;
     /// The reading at `t` \[s\] into `out`.
     fn read(&mut self, t: f64, out: &mut Reading) -> Result<(), Fault>;
     /// Sends `cmd`; `h` is the time to the next cycle \[s\].
     fn write(&mut self, t: f64, h: f64, cmd: &Command) -> Result<(), Fault>;
-    /// The safe stop after a fault, or the orderly stop.
-    fn stop(&mut self, how: OnFault) -> Result<(), Fault>;
+    /// The safe stop after a fault, or the orderly stop; an error when it could not be
+    /// carried out or confirmed.
+    fn stop(&mut self, plan: StopPlan) -> Result<(), Fault>;
     /// Names of extra logged values (e.g. the SIL plant's truth).
     fn extra_names(&self) -> Vec<String> {
         Vec::new()
@@ -482,8 +480,19 @@ pub enum Ending {
 pub struct Summary {
     /// Cycles run.
     pub cycles: u64,
-    /// Deadlines missed (the cycles skipped).
+    /// Cycles that ended after the next deadline.
     pub overruns: u64,
+    /// Deadlines skipped (a late cycle's next step covers them).
+    pub skipped: u64,
+    /// Cycles whose goals the speed and acceleration limits clamped.
+    pub limited: u64,
+    /// The largest tracking error |q_meas − q_cmd| seen \[rad\].
+    pub worst_tracking: f64,
+    /// How the stop went: `None` when it was carried out (and confirmed where the devices
+    /// confirm), else why not.
+    pub stop_error: Option<Fault>,
+    /// What the stop did, in words.
+    pub stop_did: String,
     /// Wake-up jitter (time after the deadline).
     pub jitter: Histogram,
     /// Read, step and write durations.
@@ -530,9 +539,12 @@ impl Summary {
         let mut out = String::new();
         let _ = writeln!(
             out,
-            "cycles {}  overruns {}  simulated {:.3} s in {:.3} s wall ({:.1}x real time)",
+            "cycles {}  overruns {} (deadlines skipped {})  goals limited {}  worst tracking error {:.4} rad  simulated {:.3} s in {:.3} s wall ({:.1}x real time)",
             self.cycles,
             self.overruns,
+            self.skipped,
+            self.limited,
+            self.worst_tracking,
             self.t_end,
             self.wall,
             if self.wall > 0.0 {
@@ -634,11 +646,15 @@ impl Summary {
         }
         let _ = write!(
             out,
-            "ending: {}",
+            "ending: {}; stop: {}",
             match &self.ending {
                 Ending::Finished => "finished".to_string(),
                 Ending::Stopped => "stopped (signal)".to_string(),
                 Ending::Fault(f) => format!("fault: {f}"),
+            },
+            match &self.stop_error {
+                None => format!("{} (done)", self.stop_did),
+                Some(f) => format!("{} FAILED: {f}", self.stop_did),
             }
         );
         out
@@ -709,12 +725,22 @@ pub struct LoopSpec<'a> {
     pub config: &'a Config,
     /// Keep real time (false: as fast as possible).
     pub realtime: bool,
-    /// Set by Ctrl-C / SIGTERM.
+    /// Set by Ctrl-C / SIGTERM / SIGHUP / SIGQUIT.
     pub stop: &'a AtomicBool,
     /// For the status line.
     pub live: Arc<Live>,
     /// Index of `x_zmp` among the controller's extra outputs, for the status line.
     pub x_zmp_index: Option<usize>,
+    /// The heartbeat the stall watchdog and the guardian read (`None`: not watched).
+    pub heartbeat: Option<&'a SharedState>,
+}
+
+/// The phase of the heartbeat, if there is one.
+#[inline]
+fn beat(h: Option<&SharedState>, phase: Phase) {
+    if let Some(h) = h {
+        h.enter(phase);
+    }
 }
 
 /// Runs the loop until the duration, a signal or a fault; the devices are stopped (safely on a
@@ -727,6 +753,7 @@ pub fn run<D: Devices>(
     log_path: &Path,
 ) -> Result<Summary, Fault> {
     let config = spec.config;
+    let safety = &config.safety;
     let n = config.n_joints();
     let h = 1.0 / config.cycle.rate_hz;
     // the time grid in integer nanoseconds, as the co-simulation masters count it
@@ -744,13 +771,20 @@ pub fn run<D: Devices>(
     columns.push("pitch_rate".into());
     columns.extend(config.signals.q_cmd.iter().cloned());
     columns.extend((1..=n).map(|i| format!("qd_cmd_{i}")));
+    columns.push("limited".into());
     columns.extend(extra_names.iter().cloned());
     columns.extend(device_names.iter().cloned());
     let mut values = vec![0.0; columns.len()];
+    let exit_plan = |how: OnFault| StopPlan {
+        how,
+        hold_s: safety.hold_s.get(),
+        bus_usable: true,
+    };
 
     // Start-up, nothing moving: the devices' first reading, the FMU initialised from it, its
-    // first command checked, the log opened; only then motion on. A refusal on the way stops
-    // the devices (nothing was enabled) and leaves no log.
+    // first command checked, the log opened, the positions read again and the first command
+    // compared with them; only then motion on. A refusal on the way stops the devices
+    // (nothing was enabled) and leaves no log.
     let mut reading = devices.start()?;
     let started = (|| {
         let cmd = controller.initialize(fmu, config, 0.0, &reading)?;
@@ -773,6 +807,19 @@ pub fn run<D: Devices>(
             log.discard();
             return Err(Fault::new("log", format!("{}: {e}", log_path.display())));
         }
+        let checked = devices.confirm_start(&mut reading).and_then(|()| {
+            check_start(
+                &config.joints,
+                &reading.q[..n],
+                &cmd.q[..n],
+                safety.max_start_error.get(),
+            )
+        });
+        if let Err(f) = checked {
+            log.discard();
+            let _ = std::fs::remove_file(log_path);
+            return Err(f);
+        }
         if spec.stop.load(Ordering::Relaxed) {
             log.discard();
             let _ = std::fs::remove_file(log_path);
@@ -786,22 +833,42 @@ pub fn run<D: Devices>(
     let (mut cmd, mut log) = match started {
         Ok(v) => v,
         Err(f) => {
-            let _ = devices.stop(config.safety.on_fault);
+            let _ = devices.stop(exit_plan(OnFault::TorqueOff));
             return Err(f);
         }
     };
     if let Err(f) = devices.enable(&cmd) {
-        let _ = devices.stop(config.safety.on_fault);
+        let _ = devices.stop(exit_plan(OnFault::TorqueOff));
         log.discard();
         let _ = std::fs::remove_file(log_path);
         return Err(f);
     }
 
+    let mut late = LateMonitor::new(safety.max_late_periods.get(), safety.max_overruns.get());
+    let mut limiter = MotionLimiter::new(
+        n,
+        safety.max_speed.get(),
+        safety.max_accel.get(),
+        safety.on_limit,
+        &reading.q[..n],
+    );
+    let mut tracking = TrackingMonitor::new(
+        n,
+        safety.max_tracking_error.get(),
+        safety.tracking_time_s.get(),
+    );
+    // the goals sent last (the first command, which enable sent)
+    let mut sent = cmd.q;
     let mut extra = [0.0; MAX_EXTRA];
     let mut dev_extra = vec![0.0; device_names.len()];
     let mut summary = Summary {
         cycles: 0,
         overruns: 0,
+        skipped: 0,
+        limited: 0,
+        worst_tracking: 0.0,
+        stop_error: None,
+        stop_did: String::new(),
         jitter: Histogram::new(),
         read: Histogram::new(),
         step: Histogram::new(),
@@ -825,7 +892,11 @@ pub fn run<D: Devices>(
     let mut deadline_index: u64 = 0;
     let mut cycle: u64 = 0;
     let mut previous_woke: Option<u64> = None;
-    let ending = loop {
+    let hb = spec.heartbeat;
+    beat(hb, Phase::Sleep);
+    // A panic in the loop (the runner's own code: an FMU's C code cannot unwind into it) ends
+    // the loop like a fault, so that the stop below still runs.
+    let looped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| loop {
         if spec.stop.load(Ordering::Relaxed) {
             break Ending::Stopped;
         }
@@ -837,6 +908,7 @@ pub fn run<D: Devices>(
             sleep_until_ns(deadline);
         }
         let cycle_start = monotonic_ns();
+        beat(hb, Phase::Read);
         let io_start = io_meter::snapshot();
         let woke = if spec.realtime {
             cycle_start
@@ -852,16 +924,20 @@ pub fn run<D: Devices>(
         // the deadlines missed by the last cycle are skipped: this step covers them
         let mut next_index = deadline_index + 1;
         if spec.realtime {
-            let late = woke.saturating_sub(start_ns) / h_ns;
-            if late >= next_index {
-                next_index = late + 1;
+            let late_by = woke.saturating_sub(start_ns) / h_ns;
+            if late_by >= next_index {
+                next_index = late_by + 1;
             }
         }
         if let Some(m) = max_cycles {
             next_index = next_index.min(m);
         }
         // the deadlines skipped (none past the end of the run)
-        summary.overruns += next_index - deadline_index - 1;
+        summary.skipped += next_index - deadline_index - 1;
+        // no step longer than safety.max_late_periods
+        if let Err(f) = late.check_step(next_index - deadline_index, h) {
+            break Ending::Fault(f);
+        }
         // as libcosim (and the fmpy master) compute it: the difference of the two points
         let step = (next_index * h_ns) as f64 / 1e9 - t;
 
@@ -869,18 +945,41 @@ pub fn run<D: Devices>(
         if let Err(f) = devices.read(t, &mut reading) {
             break Ending::Fault(f);
         }
+        if let Err(f) = tracking.check(step, &reading.q[..n], &sent[..n]) {
+            break Ending::Fault(f);
+        }
         let t1 = monotonic_ns();
+        beat(hb, Phase::Step);
         if let Err(f) = controller.step(t, step, &reading, &mut cmd, &mut extra) {
             break Ending::Fault(f);
         }
         let t2 = monotonic_ns();
+        beat(hb, Phase::Write);
         if let Err(f) = check_command(config, &cmd) {
             break Ending::Fault(f);
+        }
+        let clamped = match limiter.limit(step, &mut cmd.q[..n]) {
+            Ok(c) => c,
+            Err(f) => break Ending::Fault(f),
+        };
+        if clamped {
+            // the clamped goal is checked again: braking may carry it past a limit
+            if let Err(f) = check_command(config, &cmd) {
+                break Ending::Fault(f);
+            }
+        }
+        if emergency::FROZEN.load(Ordering::SeqCst) {
+            // the stall watchdog is holding and will end the process: send nothing more
+            loop {
+                std::thread::park();
+            }
         }
         if let Err(f) = devices.write(t, step, &cmd) {
             break Ending::Fault(f);
         }
+        sent = cmd.q;
         let t3 = monotonic_ns();
+        beat(hb, Phase::Log);
         if let Err(f) = devices.extra(&mut dev_extra) {
             break Ending::Fault(f);
         }
@@ -914,6 +1013,7 @@ pub fn run<D: Devices>(
         for &qd in &cmd.qd[..n] {
             put(qd);
         }
+        put(if clamped { 1.0 } else { 0.0 });
         for &x in &extra[..extra_names.len()] {
             put(x);
         }
@@ -923,8 +1023,9 @@ pub fn run<D: Devices>(
         if let Err(e) = log.record(&values) {
             break Ending::Fault(Fault::new("log", e.to_string()));
         }
+        let end = monotonic_ns();
         let io = io_meter::snapshot().since(io_start);
-        let own = (monotonic_ns() - cycle_start).saturating_sub(io.ns);
+        let own = (end - cycle_start).saturating_sub(io.ns);
         summary.own.add(own);
         summary.runner.add(own.saturating_sub(t2 - t1));
         summary.io.add(io.ns);
@@ -933,23 +1034,68 @@ pub fn run<D: Devices>(
         cycle += 1;
         deadline_index = next_index;
         previous_woke = Some(woke);
+        if let Some(hb) = hb {
+            hb.cycle_done(cycle);
+            hb.enter(Phase::Sleep);
+        }
+        // an overrun: the cycle ended after the next deadline (`docs/hil.md`)
+        let overran = spec.realtime
+            && max_cycles.is_none_or(|m| next_index < m)
+            && end > start_ns + next_index * h_ns;
+        let late_result = late.cycle_ended(overran);
         let live = &spec.live;
         live.cycles.store(cycle, Ordering::Relaxed);
-        live.overruns.store(summary.overruns, Ordering::Relaxed);
+        live.overruns.store(late.overruns(), Ordering::Relaxed);
         live.jitter_max_ns.fetch_max(jitter_ns, Ordering::Relaxed);
         live.pitch_bits
             .store(reading.pitch.to_bits(), Ordering::Relaxed);
         if let Some(i) = spec.x_zmp_index {
             live.x_zmp_bits.store(extra[i].to_bits(), Ordering::Relaxed);
         }
+        if let Err(f) = late_result {
+            break Ending::Fault(f);
+        }
+    }));
+    beat(hb, Phase::Stopping);
+    let ending = match looped {
+        Ok(e) => e,
+        Err(panic) => {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "a panic".into());
+            Ending::Fault(Fault::of(
+                Source::Runner,
+                "runner",
+                format!("panic in the loop: {what}"),
+            ))
+        }
     };
-    // every stop (a fault, a signal, the end) does what safety.on_fault says
-    let stopped = devices.stop(config.safety.on_fault);
+    // a fault stops as safety.on_fault says, the orderly end as safety.on_exit
+    let plan = match &ending {
+        Ending::Fault(f) => StopPlan {
+            how: safety.on_fault,
+            hold_s: safety.hold_s.get(),
+            bus_usable: f.source.bus_usable(),
+        },
+        _ => exit_plan(safety.on_exit),
+    };
+    summary.stop_did = match (plan.how, plan.bus_usable) {
+        (_, false) => "torque off attempted (the bus failed)".to_string(),
+        (OnFault::Hold, true) => format!("held the last goals {} s, then torque off", plan.hold_s),
+        (OnFault::TorqueOff, true) => "torque off".to_string(),
+    };
+    summary.stop_error = devices.stop(plan).err();
+    emergency::disarm();
     controller.terminate();
     spec.live.done.store(true, Ordering::Relaxed);
     let usage1 = thread_usage();
     summary.user_sys = (usage1.0 - usage0.0, usage1.1 - usage0.1);
     summary.cycles = cycle;
+    summary.overruns = late.overruns();
+    summary.limited = limiter.limited();
+    summary.worst_tracking = tracking.worst();
     summary.devices = device_names
         .iter()
         .cloned()
@@ -974,17 +1120,18 @@ pub fn run<D: Devices>(
         .map_err(|e| Fault::new("log", e.to_string()));
     summary.log.1 = t_log.elapsed().as_secs_f64();
     summary.log_error = logged.as_ref().err().map(|f| f.what.clone());
-    summary.ending = match (ending, stopped, logged) {
+    summary.ending = match (ending, logged) {
         // a fault first, and a failed CSV said with it (not dropped)
-        (Ending::Fault(f), _, Err(l)) => Ending::Fault(Fault::new(
+        (Ending::Fault(f), Err(l)) => Ending::Fault(Fault::of(
+            f.source,
             f.device,
             format!("{}; and the CSV was not written: {}", f.what, l.what),
         )),
-        (Ending::Fault(f), _, _) => Ending::Fault(f),
-        (_, Err(f), _) => Ending::Fault(f),
-        (_, _, Err(f)) => Ending::Fault(f),
-        (e, Ok(()), Ok(_)) => e,
+        (Ending::Fault(f), _) => Ending::Fault(f),
+        (_, Err(f)) => Ending::Fault(f),
+        (e, Ok(_)) => e,
     };
+    beat(hb, Phase::Finished);
     Ok(summary)
 }
 
@@ -1015,6 +1162,10 @@ pub fn check_command(config: &Config, cmd: &Command) -> Result<(), Fault> {
 /// terminal never delays a cycle).
 pub fn spawn_status_line(live: Arc<Live>, rate_hz: f64) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
+        // not the loop's SCHED_FIFO (threads inherit it): a slow terminal must not compete
+        let p = libc::sched_param { sched_priority: 0 };
+        // SAFETY: pthread_setschedparam on this thread with a valid sched_param.
+        unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &p) };
         let start = Instant::now();
         let mut err = std::io::stderr();
         while !live.done.load(Ordering::Relaxed) {

@@ -8,6 +8,8 @@
 //!   timing and summary.
 //! - [`cycle_log`]: the per-cycle log, binary records in a memory-mapped file, and its CSV.
 //! - [`io_meter`]: the time the loop thread spends in device system calls.
+//! - [`safety`]: every monitor, the typed fault, the emergency stop paths and the guardian
+//!   process (`docs/hil.md`, "Safety", has the table of hazards).
 //! - [`sil`]: the SIL mode's devices, a plant FMU in this process.
 //! - [`devices`]: the testbed's devices behind the `Servos` and `AttitudeSensor` traits: serial
 //!   ports, latency timers, the Dynamixel servo bus,
@@ -19,5 +21,6 @@ pub mod devices;
 pub mod dynamixel;
 pub mod fmu_host;
 pub mod io_meter;
+pub mod safety;
 pub mod sil;
 pub mod xsens;

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 use clap::{Parser, Subcommand};
@@ -13,6 +13,8 @@ use uvms_hil::config::Config;
 use uvms_hil::cycle::{self, ControllerIo, Ending, Live, LoopSpec};
 use uvms_hil::devices::{self, Testbed};
 use uvms_hil::fmu_host::{Fmu, LoadOptions};
+use uvms_hil::safety::emergency::{self, EXIT_FAULT, EXIT_REFUSED, EXIT_STOP_FAILED, STOP};
+use uvms_hil::safety::guardian::{self, Guardian, GuardianArgs, GuardianSpec, SharedPage};
 use uvms_hil::sil::SilPlant;
 
 #[derive(Parser)]
@@ -116,6 +118,29 @@ enum Command {
     /// Convert a binary per-cycle log (the .bin the loop writes next to its CSV) to CSV: every
     /// record up to the last complete one, so also what a crash or a kill left. Exits 0 on
     /// success, 2 when the file is not such a log or cannot be read or written.
+    /// The guardian process `run` starts (not for use by hand): it holds the servo port and
+    /// switches the torque off when the runner dies or stops.
+    #[command(hide = true)]
+    Guardian {
+        #[arg(long)]
+        bus_fd: i32,
+        #[arg(long)]
+        state_fd: i32,
+        #[arg(long)]
+        pipe_fd: i32,
+        #[arg(long)]
+        parent: i32,
+        #[arg(long)]
+        stall_ms: f64,
+        #[arg(long)]
+        on_death: String,
+        #[arg(long)]
+        hold_s: f64,
+        #[arg(long)]
+        packet: String,
+        #[arg(long)]
+        label: String,
+    },
     LogCsv {
         /// The binary log.
         #[arg(value_name = "FILE.bin")]
@@ -219,27 +244,6 @@ fn no_section(c: &Config, section: &str, option: &str) -> String {
         "{}: {option} given but the file has no [{section}] section",
         c.file.display()
     )
-}
-
-/// Set by SIGINT and SIGTERM: the loop finishes its cycle and stops in order. The one global
-/// of the program: a signal handler can reach nothing else.
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_sig: libc::c_int) {
-    STOP.store(true, Ordering::Relaxed);
-}
-
-fn install_signal_handlers() {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: `on_signal` is async-signal-safe (one atomic store); the sigaction struct is
-        // zeroed, then its handler and empty mask set, as sigaction(2) requires.
-        unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = on_signal as extern "C" fn(libc::c_int) as usize;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, std::ptr::null_mut());
-        }
-    }
 }
 
 fn load_fmu(path: &Path, guid: Option<&str>) -> Result<Fmu, String> {
@@ -392,9 +396,48 @@ fn run(
     let mut devices = Testbed::open(&c, devices::stderr_report())
         .map_err(|f| f.to_string())?
         .with_stop_flag(&STOP);
+    // The emergency paths, before anything can move: the torque-off packet for the signal
+    // handlers and the stall watchdog, the shared heartbeat, the guardian process.
+    let mut packet = [0u8; 64];
+    let len = devices
+        .bus()
+        .torque_off_packet(&mut packet)
+        .map_err(|f| f.to_string())?;
+    let label = devices.bus().label().to_string();
+    emergency::arm(
+        devices.bus().raw_fd(),
+        &packet[..len],
+        c.safety.on_death,
+        &label,
+    );
+    let page = SharedPage::create().map_err(|e| format!("the guardian's shared page: {e}"))?;
+    let guardian = Guardian::spawn(
+        devices.bus().raw_fd(),
+        &page,
+        &GuardianSpec {
+            stall_ms: c.safety.stall_ms.get(),
+            on_death: c.safety.on_death,
+            hold_s: c.safety.hold_s.get(),
+            packet: packet[..len].to_vec(),
+            label: label.clone(),
+        },
+    )
+    .map_err(|e| format!("the guardian process did not start: {e} (nothing moved)"))?;
+    let heartbeat = page.leak();
     for w in cycle::realtime_setup(c.cycle.fifo_priority) {
         eprintln!("uvms-hil: {w}");
     }
+    emergency::spawn_stall_watchdog(
+        heartbeat,
+        std::time::Duration::from_secs_f64(c.safety.stall_ms.get() * 1e-3),
+        std::time::Duration::from_secs_f64(c.safety.hold_s.get()),
+        format!(
+            "{} ({})",
+            controller_fmu.model_description().model_name,
+            ctl_path.display()
+        ),
+        c.cycle.fifo_priority,
+    );
     let result = drive(
         &c,
         true,
@@ -402,12 +445,14 @@ fn run(
         &mut controller,
         &mut devices,
         &log_path,
+        Some(heartbeat),
     );
+    guardian.finish(heartbeat);
     let summary = match result {
         Ok(s) => s,
         Err(f) if devices.enable_attempted() => {
-            eprintln!("uvms-hil: safe stop after a fault: {f}");
-            return Ok(ExitCode::from(1));
+            eprintln!("uvms-hil: safe stop after a fault: {f}; exit 1");
+            return Ok(ExitCode::from(EXIT_FAULT));
         }
         Err(f) => return Err(format!("{f} (nothing moved)")),
     };
@@ -429,13 +474,37 @@ fn run(
         );
     }
     println!("log: {}", log_path.display());
-    Ok(match summary.ending {
-        Ending::Fault(f) => {
-            eprintln!("uvms-hil: safe stop after a fault: {f}");
-            ExitCode::from(1)
+    Ok(ending_code(&summary))
+}
+
+/// The last line and the exit status: whether the stop was carried out, then how the run
+/// ended (`docs/hil.md`, "Exit status").
+fn ending_code(summary: &cycle::Summary) -> ExitCode {
+    let ended = match &summary.ending {
+        Ending::Fault(f) => format!("a fault: {f}"),
+        Ending::Finished => "the run finished".to_string(),
+        Ending::Stopped => "stopped by a signal".to_string(),
+    };
+    if let Some(f) = &summary.stop_error {
+        eprintln!(
+            "uvms-hil: {ended}; the stop ({}) FAILED: {f}; check the arm; exit 3",
+            summary.stop_did
+        );
+        return ExitCode::from(EXIT_STOP_FAILED);
+    }
+    match &summary.ending {
+        Ending::Fault(_) => {
+            eprintln!(
+                "uvms-hil: safe stop after {ended}: {}; exit 1",
+                summary.stop_did
+            );
+            ExitCode::from(EXIT_FAULT)
         }
-        _ => ExitCode::SUCCESS,
-    })
+        _ => {
+            eprintln!("uvms-hil: {ended}; {}; exit 0", summary.stop_did);
+            ExitCode::SUCCESS
+        }
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -477,17 +546,12 @@ fn sil(
         &mut controller,
         &mut devices,
         &log_path,
+        None,
     );
     let summary = result.map_err(|f| f.to_string())?;
     println!("{}", summary.report());
     println!("log: {}", log_path.display());
-    Ok(match summary.ending {
-        Ending::Fault(f) => {
-            eprintln!("uvms-hil: safe stop after a fault: {f}");
-            ExitCode::from(1)
-        }
-        _ => ExitCode::SUCCESS,
-    })
+    Ok(ending_code(&summary))
 }
 
 /// The loop with the signal handlers and, in real time on a terminal, the status line.
@@ -498,8 +562,9 @@ fn drive<D: uvms_hil::cycle::Devices>(
     controller: &mut ControllerIo,
     devices: &mut D,
     log_path: &Path,
+    heartbeat: Option<&uvms_hil::safety::guardian::SharedState>,
 ) -> Result<cycle::Summary, cycle::Fault> {
-    install_signal_handlers();
+    emergency::install_signal_handlers();
     let live = Arc::new(Live::default());
     let status = (c.log.status_line && realtime && is_terminal())
         .then(|| cycle::spawn_status_line(live.clone(), c.cycle.rate_hz));
@@ -509,6 +574,7 @@ fn drive<D: uvms_hil::cycle::Devices>(
         stop: &STOP,
         live: live.clone(),
         x_zmp_index: c.signals.log.iter().position(|n| n == "x_zmp"),
+        heartbeat,
     };
     let result = cycle::run(spec, controller_fmu, controller, devices, log_path);
     live.done.store(true, Ordering::Relaxed);
@@ -559,12 +625,47 @@ fn main() -> ExitCode {
             sil(&config, fmu, plant, log, rt, duration, rate)
         }
         Command::LogCsv { bin, output } => log_csv(&bin, output),
+        Command::Guardian {
+            bus_fd,
+            state_fd,
+            pipe_fd,
+            parent,
+            stall_ms,
+            on_death,
+            hold_s,
+            packet,
+            label,
+        } => {
+            let on_death = if on_death == "hold" {
+                uvms_hil::config::OnFault::Hold
+            } else {
+                uvms_hil::config::OnFault::TorqueOff
+            };
+            let Some(packet) = guardian::unhex(&packet) else {
+                eprintln!("uvms-hil guardian: --packet is not hex");
+                return ExitCode::from(EXIT_REFUSED);
+            };
+            let args = GuardianArgs {
+                bus_fd,
+                state_fd,
+                pipe_fd,
+                parent,
+                spec: GuardianSpec {
+                    stall_ms,
+                    on_death,
+                    hold_s,
+                    packet,
+                    label,
+                },
+            };
+            Ok(ExitCode::from(guardian::run_guardian(&args)))
+        }
     };
     match result {
         Ok(code) => code,
         Err(e) => {
             eprintln!("uvms-hil: {e}");
-            ExitCode::from(2)
+            ExitCode::from(EXIT_REFUSED)
         }
     }
 }

@@ -10,8 +10,8 @@
 
 use std::collections::BTreeMap;
 
-use crate::config::{OnFault, ParamValue, PlantSignals};
-use crate::cycle::{set_parameter, Command, Devices, Fault, Reading, MAX_JOINTS};
+use crate::config::{ParamValue, PlantSignals};
+use crate::cycle::{set_parameter, Command, Devices, Fault, Reading, StopPlan, MAX_JOINTS};
 use crate::fmu_host::{Causality, Fmu, Instance, ValueReference, VariableType};
 
 const W: &str = "sil plant";
@@ -158,7 +158,7 @@ impl Devices for SilPlant {
         Ok(())
     }
 
-    fn stop(&mut self, _how: OnFault) -> Result<(), Fault> {
+    fn stop(&mut self, _plan: StopPlan) -> Result<(), Fault> {
         let _ = self.instance.terminate();
         Ok(())
     }

@@ -240,7 +240,7 @@ fn a_short_run_against_the_fakes() {
     assert!(
         out.contains(&format!(
             "servo bus: {} Sync Reads, {} Sync Writes, ",
-            cycles + 1,
+            cycles + 2,
             cycles + 2
         )),
         "{out}"
@@ -282,7 +282,7 @@ fn a_short_run_against_the_fakes() {
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(
-        e.contains("safe stop after a fault: servo 2 (id 2): 10 replies missed in a row"),
+        e.contains("safe stop after a fault: servo 2 (id 2): 10 replies missed or stale in a row"),
         "{e}"
     );
     assert!(e.contains("stop: torque off"), "{e}");

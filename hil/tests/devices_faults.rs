@@ -53,7 +53,7 @@ fn missed_replies(read: &'static str) {
     rig.bus.state.lock().unwrap().silent.push(2);
     let (k, f) = cycle_until_fault(&mut tb, 10);
     assert_eq!(k, 2, "the third cycle: {f}");
-    assert_eq!(f, "servo 2 (id 2): 3 replies missed in a row");
+    assert_eq!(f, "servo 2 (id 2): 3 replies missed or stale in a row");
     assert_eq!(tb.bus().stats().sync_reads, 1 + 3);
     // Sync Read: servo 3 still answers after the silent servo 2; Fast Sync Read: the combined
     // reply stops at servo 2, servo 1's block is salvaged, servo 3's is lost with it
@@ -192,7 +192,7 @@ fn replies_with_a_bad_crc_are_missed_replies() {
     assert_eq!(k, 1);
     assert_eq!(
         f,
-        "servo 3 (id 3): 2 replies missed in a row (the last one arrived with a bad CRC)"
+        "servo 3 (id 3): 2 replies missed or stale in a row (the last one arrived with a bad CRC)"
     );
 }
 
@@ -393,7 +393,7 @@ fn a_rate_the_bus_cannot_carry_is_refused() {
     let text = lines.lock().unwrap().join("\n");
     assert!(
         text.contains(
-            "bus budget: 3 servos, Sync Read + Sync Write: 91 bytes per cycle at 57600 bps"
+            "bus budget: 3 servos, Sync Read of the cycle block (9 bytes at 224: health, Realtime Tick, Present Position) + Sync Write: 106 bytes per cycle at 57600 bps"
         ),
         "{text}"
     );

@@ -1,6 +1,6 @@
 //! `servos.present`: the testbed's one read per cycle covers Present Velocity and Present
 //! Current when configured, over a pseudo-terminal against the fake bus (which logs every
-//! packet): the request's address and length follow the configuration (132/4, 128/8, 126/10),
+//! packet): the request's address and length follow the configuration (the cycle block at 224: 9, 13 or 15 bytes),
 //! still exactly one Sync Read (or Fast Sync Read) and one Sync Write a cycle; the values are
 //! converted at the joints (direction applied, negative raw values included) and logged as
 //! `joint_<i>_velocity` [rad/s] and `joint_<i>_current` [A]; the bus budget counts the longer
@@ -78,14 +78,15 @@ fn one_read_of_126_10_per_cycle(read: &'static str) {
     } else {
         "Sync Read"
     };
-    // Sync Write 29 + request 17 + replies 63 (Sync Read) or 50 (Fast Sync Read)
-    let bytes = if read == "fast_sync" { 96 } else { 109 };
+    // Sync Write 29 + request 17 + replies 78 (Sync Read) or 65 (Fast Sync Read): the cycle
+    // block is 5 bytes of health and Realtime Tick, then the 10 of 126..136
+    let bytes = if read == "fast_sync" { 111 } else { 124 };
     let line = format!(
-        "bus budget: 3 servos, {kind} of Present Current..Present Position (126, 10 bytes) + Sync Write: {bytes} bytes per cycle"
+        "bus budget: 3 servos, {kind} of the cycle block (15 bytes at 224: health, Realtime Tick, Present Current..Present Position) + Sync Write: {bytes} bytes per cycle"
     );
     assert!(text.contains(&line), "{line}\n{text}");
     let log = rig.bus.log_after(SETTLE);
-    assert_eq!(reads(&log), [(126, 10)], "the initial read: {log:?}");
+    assert_eq!(reads(&log), [(224, 15)], "the initial read: {log:?}");
     // the initial read already has them (and the velocities of joint 2 turned)
     let want_v = [rad_s(-300), -rad_s(-300), rad_s(150)];
     let want_i = [-12.0 * 2.69e-3, 12.0 * 2.69e-3, 400.0 * 2.69e-3];
@@ -115,13 +116,13 @@ fn one_read_of_126_10_per_cycle(read: &'static str) {
         }
     }
     assert!(fresh > 0, "no reply arrived in time");
-    // exactly one read of 126/10 and one Sync Write of Goal Position a cycle, nothing else
+    // exactly one read of the block and one Sync Write of Goal Position a cycle, nothing else
     let log = rig.bus.log_after(SETTLE);
     let cycles = &log[n0..];
     assert_eq!(cycles.len(), 20, "{cycles:?}");
     for pair in cycles.chunks(2) {
         assert!(
-            matches!(&pair[0], Event::SyncRead { addr: 126, len: 10, fast, ids }
+            matches!(&pair[0], Event::SyncRead { addr: 224, len: 15, fast, ids }
                 if *fast == (read == "fast_sync") && ids[..] == [1, 2, 3]),
             "{pair:?}"
         );
@@ -158,10 +159,10 @@ fn the_same_with_fast_sync_read() {
 
 #[test]
 fn the_read_follows_the_configuration() {
-    for (present, want, velocity, current) in [
-        (r#"["position"]"#, (132, 4), false, false),
-        (r#"["position", "velocity"]"#, (128, 8), true, false),
-        (r#"["current", "position"]"#, (126, 10), false, true),
+    for (present, want, velocity, current, first) in [
+        (r#"["position"]"#, (224, 9), false, false, 132u16),
+        (r#"["position", "velocity"]"#, (224, 13), true, false, 128),
+        (r#"["current", "position"]"#, (224, 15), false, true, 126),
     ] {
         let rig = Rig::new();
         rig.bus
@@ -194,6 +195,15 @@ fn the_read_follows_the_configuration() {
         }
         let log = rig.bus.log_after(SETTLE);
         assert_eq!(reads(&log), [want; 4], "{present}");
+        // the block mapped through Indirect Address: Torque Enable, Hardware Error Status, Bus
+        // Watchdog, Realtime Tick, then the present values from `first` to 135
+        let table = rig.bus.state.lock().unwrap().servo(3).table;
+        let map: Vec<u16> = (0..usize::from(want.1))
+            .map(|k| u16::from_le_bytes([table[168 + 2 * k], table[169 + 2 * k]]))
+            .collect();
+        let mut expect = vec![64u16, 70, 98, 120, 121];
+        expect.extend(first..136);
+        assert_eq!(map, expect, "{present}");
         assert_eq!(tb.servos().velocities().is_some(), velocity);
         assert_eq!(tb.servos().currents().is_some(), current);
         if velocity {
@@ -210,11 +220,11 @@ fn the_read_follows_the_configuration() {
 
 #[test]
 fn the_budget_refuses_a_rate_only_the_longer_read_does_not_fit() {
-    // 57 600 bps, 3 servos, Sync Read: 91 bytes = 15.8 ms with position only, 109 bytes =
-    // 18.9 ms with current, velocity and position; 45 Hz at 80 % allows 17.8 ms
+    // 57 600 bps, 3 servos, Sync Read: 106 bytes = 18.4 ms with position only, 124 bytes =
+    // 21.5 ms with current, velocity and position; 40 Hz at 80 % allows 20 ms
     let rig = Rig::new();
     let setup = |present| Setup {
-        rate_hz: 45.0,
+        rate_hz: 40.0,
         timeout_ms: 20.0,
         present,
         ..Setup::default()
@@ -231,16 +241,16 @@ fn the_budget_refuses_a_rate_only_the_longer_read_does_not_fit() {
     assert!(ok.is_ok(), "{ok:?}\n{text}");
     assert!(
         text.contains(
-            "bus budget: 3 servos, Sync Read + Sync Write: 91 bytes per cycle at 57600 bps"
+            "bus budget: 3 servos, Sync Read of the cycle block (9 bytes at 224: health, Realtime Tick, Present Position) + Sync Write: 106 bytes per cycle at 57600 bps"
         ),
         "{text}"
     );
     let (refused, text) = probe(ALL);
     let f = refused.unwrap_err().to_string();
-    assert!(f.contains("the servo bus cannot carry 45 Hz"), "{f}");
+    assert!(f.contains("the servo bus cannot carry 40 Hz"), "{f}");
     assert!(f.ends_with("or read less (servos.present)"), "{f}");
     assert!(
-        text.contains("Sync Read of Present Current..Present Position (126, 10 bytes) + Sync Write: 109 bytes per cycle at 57600 bps"),
+        text.contains("Sync Read of the cycle block (15 bytes at 224: health, Realtime Tick, Present Current..Present Position) + Sync Write: 124 bytes per cycle at 57600 bps"),
         "{text}"
     );
     // the probe reads only: nothing was written

@@ -98,7 +98,7 @@ proptest! {
                 Step::ImuStall(on) => rig.imu.state.lock().unwrap().stalled = *on,
             }
         }
-        let _ = tb.stop(if torque_off { OnFault::TorqueOff } else { OnFault::Hold });
+        let _ = tb.stop(uvms_hil::cycle::StopPlan { how: if torque_off { OnFault::TorqueOff } else { OnFault::Hold }, hold_s: 0.0, bus_usable: true });
         std::thread::sleep(Duration::from_millis(60));
         let goals = rig.bus.goals();
         prop_assert!(!goals.is_empty());

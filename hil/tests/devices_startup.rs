@@ -11,7 +11,9 @@ use std::time::Duration;
 
 use devices_support::{capture, Event, Rig, Setup};
 use uvms_hil::config::OnFault;
-use uvms_hil::cycle::{self, Command, ControllerIo, Devices, Ending, Live, LoopSpec, Reading};
+use uvms_hil::cycle::{
+    self, Command, ControllerIo, Devices, Ending, Live, LoopSpec, Reading, StopPlan,
+};
 use uvms_hil::devices::Testbed;
 use uvms_hil::fmu_host::Fmu;
 
@@ -26,7 +28,7 @@ fn command(q: [f64; 3]) -> Command {
 fn counts(log: &[Event]) -> (usize, usize) {
     let reads = log
         .iter()
-        .filter(|e| matches!(e, Event::SyncRead { addr: 132, .. }))
+        .filter(|e| matches!(e, Event::SyncRead { addr: 224, .. }))
         .count();
     let writes = log.iter().filter(|e| e.is_goal_write()).count();
     (reads, writes)
@@ -134,7 +136,14 @@ fn start_up_then_cycles(read: &'static str) {
     assert_eq!(cycles.len(), 40, "{cycles:?}");
     for pair in cycles.chunks(2) {
         assert!(
-            matches!(pair[0], Event::SyncRead { addr: 132, .. }),
+            matches!(
+                pair[0],
+                Event::SyncRead {
+                    addr: 224,
+                    len: 9,
+                    ..
+                }
+            ),
             "{pair:?}"
         );
         assert!(pair[1].is_goal_write(), "{pair:?}");
@@ -144,7 +153,7 @@ fn start_up_then_cycles(read: &'static str) {
     assert!(stats.missed < 3 * 20, "{stats:?}");
 
     // the safe stop, torque off
-    tb.stop(OnFault::TorqueOff).expect("stop");
+    tb.stop(plan(OnFault::TorqueOff)).expect("stop");
     let log = rig.bus.log_after(SETTLE);
     let off = log[n1 + 40..].iter().filter(|e| e.is_torque_off()).count();
     assert_eq!(
@@ -173,17 +182,38 @@ fn the_same_with_fast_sync_read() {
     start_up_then_cycles("fast_sync");
 }
 
+fn plan(how: OnFault) -> StopPlan {
+    StopPlan {
+        how,
+        hold_s: 0.2,
+        bus_usable: true,
+    }
+}
+
 #[test]
-fn hold_resends_the_last_goals_with_the_torque_on() {
+fn hold_resends_the_last_goals_then_the_torque_goes_off() {
     let rig = Rig::new();
     let config = rig.config(&Setup::default());
     let mut tb = Testbed::open(&config, capture().0).unwrap();
     tb.start().unwrap();
     tb.enable(&command([0.0, 0.5, -0.5])).unwrap();
     let n = rig.bus.log_after(SETTLE).len();
-    tb.stop(OnFault::Hold).unwrap();
+    let t0 = std::time::Instant::now();
+    tb.stop(plan(OnFault::Hold)).unwrap();
+    assert!(
+        t0.elapsed() >= Duration::from_millis(200),
+        "held for safety.hold_s"
+    );
     let log = rig.bus.log_after(SETTLE);
-    assert!(!log[n..].iter().any(|e| e.is_torque_off()), "{log:?}");
+    let goal = log[n..]
+        .iter()
+        .position(|e| e.is_goal_write())
+        .expect("the hold");
+    let off = log[n..]
+        .iter()
+        .position(|e| e.is_torque_off())
+        .expect("then off");
+    assert!(goal < off, "{log:?}");
     assert_eq!(log[n..].iter().filter(|e| e.is_goal_write()).count(), 1);
     assert!(rig
         .bus
@@ -192,7 +222,7 @@ fn hold_resends_the_last_goals_with_the_torque_on() {
         .unwrap()
         .servos
         .iter()
-        .all(|s| s.table[64] == 1));
+        .all(|s| s.table[64] == 0 && s.table[98] == 0));
 }
 
 #[test]
@@ -202,7 +232,7 @@ fn a_stop_before_enable_sends_nothing() {
     let mut tb = Testbed::open(&config, capture().0).unwrap();
     tb.start().unwrap();
     let n = rig.bus.log_after(SETTLE).len();
-    tb.stop(OnFault::TorqueOff).unwrap();
+    tb.stop(plan(OnFault::TorqueOff)).unwrap();
     assert_eq!(rig.bus.log_after(SETTLE).len(), n);
 }
 
@@ -281,8 +311,11 @@ impl Devices for Recorder<'_> {
     fn write(&mut self, t: f64, h: f64, cmd: &Command) -> Result<(), cycle::Fault> {
         self.inner.write(t, h, cmd)
     }
-    fn stop(&mut self, how: OnFault) -> Result<(), cycle::Fault> {
-        self.inner.stop(how)
+    fn confirm_start(&mut self, out: &mut Reading) -> Result<(), cycle::Fault> {
+        self.inner.confirm_start(out)
+    }
+    fn stop(&mut self, plan: StopPlan) -> Result<(), cycle::Fault> {
+        self.inner.stop(plan)
     }
     fn extra_names(&self) -> Vec<String> {
         self.inner.extra_names()
@@ -297,6 +330,7 @@ fn through_the_loop_with_the_controller_fmu() {
     let rig = Rig::new();
     let mut config = rig.config(&Setup { ..Setup::default() });
     config.cycle.duration_s = Some(1.0);
+    config.safety.hold_s = 0.05.try_into().unwrap();
     let fmu = Fmu::load(devices_support::controller_fmu()).expect("the controller FMU");
     let mut controller = ControllerIo::new(&fmu, &config).expect("mapped");
     let tb = Testbed::open(&config, capture().0).unwrap();
@@ -314,6 +348,7 @@ fn through_the_loop_with_the_controller_fmu() {
             stop: &stop,
             live: Arc::new(Live::default()),
             x_zmp_index: None,
+            heartbeat: None,
         },
         &fmu,
         &mut controller,
@@ -337,9 +372,13 @@ fn through_the_loop_with_the_controller_fmu() {
         .any(|e| e.is_torque_on() || e.is_goal_write()));
     let log = rig.bus.log_after(SETTLE);
     let (reads, writes) = counts(&log);
-    // one Sync Read at start-up and one per cycle; one Sync Write at enable, one per cycle, one
-    // for the hold at the end
-    assert_eq!((reads, writes), (1 + n, 1 + n + 1), "{log:?}");
+    // two Sync Reads at start-up (the second just before Torque Enable) and one per cycle; one
+    // Sync Write at enable, one per cycle, one for the hold at the end (then the torque off)
+    assert_eq!((reads, writes), (2 + n, 1 + n + 1), "{log:?}");
+    assert!(
+        log.iter().rev().take(8).any(|e| e.is_torque_off()),
+        "{log:?}"
+    );
     let rows = std::fs::read_to_string(log_file.path()).unwrap();
     assert_eq!(rows.lines().count(), 1 + n);
     assert!(rows

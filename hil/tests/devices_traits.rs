@@ -8,7 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use uvms_hil::config::OnFault;
-use uvms_hil::cycle::{Command, Devices, Fault, Reading};
+use uvms_hil::cycle::{Command, Devices, Fault, Reading, StopPlan};
 use uvms_hil::devices::{AttitudeSensor, Report, Sample, ServoCounters, Servos, Testbed};
 
 /// The calls of both devices, in order.
@@ -220,11 +220,15 @@ fn a_new_family_is_driven_through_devices() {
     assert_eq!(f.device, "mem servo 2");
     assert!(take(&calls).is_empty());
 
-    tb.stop(OnFault::Hold).expect("hold");
-    tb.stop(OnFault::TorqueOff)
+    tb.stop(plan(OnFault::Hold)).expect("hold");
+    tb.stop(plan(OnFault::TorqueOff))
         .expect("a second stop does nothing");
-    assert_eq!(take(&calls), ["hold"]);
-    assert!(tb.servos().torque, "hold keeps the torque on");
+    assert_eq!(
+        take(&calls),
+        ["hold", "torque_off"],
+        "a bounded hold, then off"
+    );
+    assert!(!tb.servos().torque, "the hold ends with the torque off");
     assert!(tb.write(0.03, 0.01, &command([0.0, 0.0])).is_err());
 
     let text = lines.lock().unwrap().join("\n");
@@ -233,9 +237,18 @@ fn a_new_family_is_driven_through_devices() {
         "mem imu: verified",
         "mem servos: initial positions [+0.1000, -0.2000] rad (one group read)",
         "mem servos: torque on, the first goals sent (the controller is initialised)",
-        "mem servos: stop: holding the last goals, torque on",
+        "mem servos: stop: holding the last goals with the torque on for 0 s (safety.hold_s)",
+        "mem servos: stop: torque off (confirmed by every servo)",
     ] {
         assert!(text.contains(want), "{want:?} in\n{text}");
+    }
+}
+
+fn plan(how: OnFault) -> StopPlan {
+    StopPlan {
+        how,
+        hold_s: 0.0,
+        bus_usable: true,
     }
 }
 
@@ -245,14 +258,14 @@ fn torque_off_check_and_no_imu() {
     tb.start().unwrap();
     tb.enable(&command([0.0, 0.0])).unwrap();
     take(&calls);
-    tb.stop(OnFault::TorqueOff).expect("torque off");
+    tb.stop(plan(OnFault::TorqueOff)).expect("torque off");
     assert_eq!(take(&calls), ["torque_off"]);
     assert!(!tb.servos().torque);
     assert!(lines
         .lock()
         .unwrap()
         .iter()
-        .any(|l| l == "mem servos: stop: torque off"));
+        .any(|l| l == "mem servos: stop: torque off (confirmed by every servo)"));
 
     // check --ping: the probe and the watch, nothing else
     let (mut tb, calls, lines) = testbed(false);
@@ -297,7 +310,7 @@ fn refusals_leave_the_torque_off() {
     assert_eq!(f.device, "mem servo 2");
     assert!(tb.enable_attempted());
     assert!(tb.write(0.0, 0.01, &command([0.0, 0.0])).is_err());
-    tb.stop(OnFault::TorqueOff).unwrap();
+    tb.stop(plan(OnFault::TorqueOff)).unwrap();
     assert_eq!(take(&calls), ["enable"]);
 
     // a stop asked for during the start-up: enable refuses before the servos see it

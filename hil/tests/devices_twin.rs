@@ -186,7 +186,7 @@ fn two_seconds_at_200_hz_against_the_twin() {
     assert!(
         out.contains(&format!(
             "servo bus: {} Sync Reads, {} Sync Writes",
-            cycles + 1,
+            cycles + 2,
             cycles + 2
         )),
         "{out}"
@@ -278,7 +278,7 @@ fn the_twins_faults_refused_or_stopped() {
         "{err}"
     );
     assert!(
-        err.contains("stop: holding the last goals, torque on"),
+        err.contains("stop: holding the last goals with the torque on for 1 s"),
         "{err}"
     );
 }
@@ -303,7 +303,7 @@ fn velocity_and_current_against_the_twin() {
     let (out, err) = run_two_seconds(&config, &controller, &ports, &log);
     assert!(
         err.contains(
-            "bus budget: 3 servos, Fast Sync Read of Present Current..Present Position (126, 10 bytes) + Sync Write: 96 bytes per cycle"
+            "bus budget: 3 servos, Fast Sync Read of the cycle block (15 bytes at 224: health, Realtime Tick, Present Current..Present Position) + Sync Write: 111 bytes per cycle"
         ),
         "{err}"
     );

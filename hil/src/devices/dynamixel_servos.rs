@@ -2,24 +2,31 @@
 //! and what the start-up does with it.
 //!
 //! - [`Servos::probe`]: every servo pinged and its registers read (Status Return Level, Torque
-//!   Enable, Hardware Error Status, Return Delay Time, Operating Mode, position limits); the
-//!   refusals (a hardware error, Fast Sync Read on old firmware, no position control, joint
-//!   limits outside the servo's, a Return Delay Time to set with the torque on); the bus budget
-//!   printed and a rate the bus cannot carry refused. Reads only.
+//!   Enable, Hardware Error Status, Return Delay Time, Operating Mode, position limits, Bus
+//!   Watchdog); the refusals (a Model Number not in `servos.models`, firmware without Bus
+//!   Watchdog, a hardware error, Fast Sync Read on old firmware, no Position mode, joint limits
+//!   outside the servo's, a Return Delay Time to set with the torque on); the bus budget printed
+//!   and a rate the bus cannot carry refused. Reads only.
 //! - [`Servos::prepare`]: Return Delay Time set (unless `keep`; only where it differs: it is
-//!   EEPROM), each write read back.
-//! - [`Servos::enable`]: one Sync Write of the first goals, then Torque Enable = 1 on every
-//!   servo, confirmed; on a failure the torque is switched off again.
-//! - Per cycle: one Sync Read / Fast Sync Read of Present Position, one Sync Write of Goal
-//!   Position ([`ServoBus::read_positions`], [`ServoBus::write_goals`]). With `servos.present`
-//!   asking for velocity and/or current the read is the longer span down to Present Velocity
-//!   (128, 8 bytes) or Present Current (126, 10 bytes), still one transaction, its replies
-//!   counted in the bus budget; the joints' velocities \[rad/s\] and currents \[A\] are
+//!   EEPROM), the cycle block mapped through Indirect Address, a Bus Watchdog left armed or
+//!   expired by an earlier session cleared (an expired one makes Goal Position read-only),
+//!   Profile Acceleration and Profile Velocity written from `safety.max_accel` and
+//!   `safety.max_speed` (the servos' own cap on every goal); each write read back.
+//! - [`Servos::enable`]: one Sync Write of the first goals, Goal Position read back, Torque
+//!   Enable = 1 on every servo, confirmed, then Bus Watchdog armed (`safety.bus_watchdog_ms`):
+//!   from then on a servo that hears nothing for that long stops on its own. On a failure the
+//!   torque is switched off again.
+//! - Per cycle: one Sync Read / Fast Sync Read of the cycle block (the health bytes, the
+//!   Realtime Tick and the present values), one Sync Write of Goal Position
+//!   ([`ServoBus::read_positions`], [`ServoBus::write_goals`]). With `servos.present` asking for
+//!   velocity and/or current the block is longer, still one transaction, its replies counted in
+//!   the bus budget; the joints' velocities \[rad/s\] and currents \[A\] are
 //!   [`Servos::velocities`] and [`Servos::currents`].
 //! - The stops: the last goals sent again ([`Servos::hold`]), or the torque off by one Sync
-//!   Write and one confirmed Write per servo ([`Servos::torque_off`]).
+//!   Write and one confirmed Write per servo, then Bus Watchdog cleared
+//!   ([`Servos::torque_off`]).
 
-use crate::config::ServosConfig;
+use crate::config::{SafetyConfig, ServosConfig};
 use crate::cycle::Fault;
 use crate::dynamixel::budget::{BusCycle, ReadKind};
 use crate::dynamixel::control_table::{self as ct, HardwareErrorStatus, OperatingMode};
@@ -37,6 +44,7 @@ pub struct DynamixelServos {
     rate_hz: f64,
     latency_ms: Option<u32>,
     infos: Vec<ServoInfo>,
+    safety: SafetyConfig,
 }
 
 impl std::fmt::Debug for DynamixelServos {
@@ -64,7 +72,14 @@ impl DynamixelServos {
             rate_hz,
             latency_ms,
             infos: Vec::new(),
+            safety: SafetyConfig::default(),
         }
+    }
+
+    /// The safety bounds the servos take (Bus Watchdog, Profile Velocity and Acceleration).
+    pub fn with_safety(mut self, safety: &SafetyConfig) -> DynamixelServos {
+        self.safety = *safety;
+        self
     }
 
     /// The servo bus (for its counters).
@@ -98,7 +113,7 @@ impl DynamixelServos {
             baud: self.config.baud,
             servos: n,
             write_len: usize::from(ct::GOAL_POSITION.len),
-            read_len: usize::from(self.bus.present_register().len),
+            read_len: self.bus.block().len(),
             read_kind: if self.bus.is_fast() {
                 ReadKind::FastSyncRead
             } else {
@@ -110,12 +125,12 @@ impl DynamixelServos {
         let cost = cycle.cost();
         let period = 1.0 / self.rate_hz;
         let reg = self.bus.present_register();
-        // the default read (Present Position) keeps its line as it was
-        let what = if reg == ct::PRESENT_POSITION {
-            String::new()
-        } else {
-            format!(" of {} ({}, {} bytes)", reg.name, reg.address, reg.len)
-        };
+        let what = format!(
+            " of the cycle block ({} bytes at {}: health, Realtime Tick, {})",
+            self.bus.block().len(),
+            ct::INDIRECT_DATA_1,
+            reg.name
+        );
         let line = format!(
             "{}: bus budget: {} servos, {}{what} + Sync Write: {} bytes per cycle at {} bps = {:.0} us on the wire + {:.0} us Return Delay Time + {:.0} us host turnaround = {:.0} us of the {:.0} us period at {} Hz ({:.0}%, allowed {:.0}%); the bus could carry {:.0} Hz",
             self.bus.label(),
@@ -153,6 +168,37 @@ impl DynamixelServos {
     }
 }
 
+impl DynamixelServos {
+    /// Return Delay Time set on every servo where it differs (unless `keep`), read back.
+    fn set_return_delay(&mut self, report: &mut dyn FnMut(&str)) -> Result<(), Fault> {
+        let Some(v) = self.config.return_delay_time.units() else {
+            return Ok(());
+        };
+        for i in 0..self.bus.len() {
+            let was = self.infos[i].return_delay;
+            if was == v {
+                continue;
+            }
+            self.bus
+                .write_register(i, ct::RETURN_DELAY_TIME, &[v], None)?;
+            let now = self.bus.read_register(i, ct::RETURN_DELAY_TIME)?.data()[0];
+            if now != v {
+                return Err(Fault::new(
+                    self.bus.name(i).to_string(),
+                    format!("Return Delay Time reads {now} after writing {v}"),
+                ));
+            }
+            self.infos[i].return_delay = v;
+            let name = self.bus.name(i).to_string();
+            report(&format!(
+                "{name}: Return Delay Time {was} -> {v} ({} us)",
+                ct::return_delay_us(v)
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Servos for DynamixelServos {
     fn label(&self) -> &str {
         self.bus.label()
@@ -187,6 +233,27 @@ impl Servos for DynamixelServos {
                 ct::return_delay_us(info.return_delay),
                 info.status_return_level
             ));
+            if !self.config.models.contains(&info.model) {
+                return Err(Fault::new(
+                    name,
+                    format!(
+                        "Model Number {} is not one the runner drives (servos.models = {:?}): its control table may differ from the X430/X540 one{}",
+                        info.model,
+                        self.config.models,
+                        if info.model == 350 { " (350 is an XL-320, whose table differs)" } else { "" }
+                    ),
+                ));
+            }
+            if info.firmware < ct::BUS_WATCHDOG_MIN_FIRMWARE {
+                return Err(Fault::new(
+                    name,
+                    format!(
+                        "firmware v{} has no Bus Watchdog (98; v{}+), without which the servo would keep its last goal if the runner died: update the firmware (DYNAMIXEL Wizard)",
+                        info.firmware,
+                        ct::BUS_WATCHDOG_MIN_FIRMWARE
+                    ),
+                ));
+            }
             if info.hardware_error != 0 {
                 return Err(Fault::new(
                     name,
@@ -219,12 +286,20 @@ impl Servos for DynamixelServos {
                         ));
                     }
                 }
-                Some(OperatingMode::ExtendedPosition | OperatingMode::CurrentBasedPosition) => {}
+                Some(OperatingMode::ExtendedPosition | OperatingMode::CurrentBasedPosition) => {
+                    return Err(Fault::new(
+                        name,
+                        format!(
+                            "Operating Mode is {} (multi-turn): its Present Position is not tied to one turn and the runner has no homing for it; set Operating Mode (11) to 3 (Position) with the torque off",
+                            info.operating_mode
+                        ),
+                    ))
+                }
                 _ => {
                     return Err(Fault::new(
                         name,
                         format!(
-                            "Operating Mode is {}: Goal Position needs position control (3, 4 or 5); set Operating Mode (11) with the torque off",
+                            "Operating Mode is {}: the runner drives Position mode (3) only; set Operating Mode (11) with the torque off",
                             info.operating_mode
                         ),
                     ))
@@ -241,6 +316,8 @@ impl Servos for DynamixelServos {
                     ));
                 }
             }
+            self.bus
+                .set_one_turn(i, mode == Some(OperatingMode::Position));
             infos.push(info);
         }
         let rdt = match set_rdt {
@@ -253,42 +330,60 @@ impl Servos for DynamixelServos {
 
     /// Return Delay Time set on every servo where it differs (unless `keep`), read back.
     fn prepare(&mut self, report: &mut dyn FnMut(&str)) -> Result<(), Fault> {
-        let Some(v) = self.config.return_delay_time.units() else {
-            return Ok(());
+        self.set_return_delay(report)?;
+        let accel = ct::profile_acceleration_units(self.safety.max_accel.get());
+        let speed = ct::profile_velocity_units(self.safety.max_speed.get());
+        let mut profile = [0u8; 8];
+        profile[..4].copy_from_slice(&accel.to_le_bytes());
+        profile[4..].copy_from_slice(&speed.to_le_bytes());
+        let profile_reg = crate::dynamixel::control_table::Register {
+            address: ct::PROFILE_ACCELERATION.address,
+            len: 8,
+            name: "Profile Acceleration..Profile Velocity",
         };
         for i in 0..self.bus.len() {
-            let was = self.infos[i].return_delay;
-            if was == v {
-                continue;
-            }
-            self.bus
-                .write_register(i, ct::RETURN_DELAY_TIME, &[v], None)?;
-            let now = self.bus.read_register(i, ct::RETURN_DELAY_TIME)?.data()[0];
-            if now != v {
-                return Err(Fault::new(
-                    self.bus.name(i).to_string(),
-                    format!("Return Delay Time reads {now} after writing {v}"),
-                ));
-            }
-            self.infos[i].return_delay = v;
             let name = self.bus.name(i).to_string();
-            report(&format!(
-                "{name}: Return Delay Time {was} -> {v} ({} us)",
-                ct::return_delay_us(v)
-            ));
+            self.bus.map_cycle_block(i)?;
+            let wd = self.infos[i].bus_watchdog;
+            if wd != 0 {
+                self.bus.write_confirmed(i, ct::BUS_WATCHDOG, &[0])?;
+                report(&format!(
+                    "{name}: Bus Watchdog was {} ({}), cleared",
+                    wd as i8,
+                    if wd == ct::BUS_WATCHDOG_EXPIRED {
+                        "expired in an earlier session: goals were read-only"
+                    } else {
+                        "left armed by an earlier session"
+                    }
+                ));
+                self.infos[i].bus_watchdog = 0;
+            }
+            self.bus.write_confirmed(i, profile_reg, &profile)?;
         }
+        report(&format!(
+            "{}: cycle block mapped ({} bytes at Indirect Data 1), Profile Acceleration {accel} ({} rad/s^2) and Profile Velocity {speed} ({} rad/s) on every servo",
+            self.bus.label(),
+            self.bus.block().len(),
+            self.safety.max_accel.get(),
+            self.safety.max_speed.get()
+        ));
         Ok(())
     }
-
     fn initial_positions(&mut self, q: &mut [f64]) -> Result<(), Fault> {
         self.bus.initial_positions(q)
     }
 
     fn enable(&mut self, first_goals: &[f64]) -> Result<(), Fault> {
+        let units = self.safety.bus_watchdog_ms.units();
         let on = self
             .bus
             .write_goals(first_goals)
-            .and_then(|()| self.bus.torque_all(true));
+            .and_then(|()| self.bus.confirm_goals())
+            .and_then(|()| self.bus.torque_all(true))
+            .and_then(|()| {
+                (0..self.bus.len())
+                    .try_for_each(|i| self.bus.write_confirmed(i, ct::BUS_WATCHDOG, &[units]))
+            });
         if let Err(f) = on {
             // the loop does not stop the devices after a failed enable: switch off what is on
             let _ = self.bus.torque_all(false);
@@ -320,7 +415,12 @@ impl Servos for DynamixelServos {
     }
 
     fn torque_off(&mut self) -> Result<(), Fault> {
-        self.bus.torque_all(false)
+        let off = self.bus.torque_all(false);
+        // the watchdog cleared for the next session (an expired one keeps goals read-only)
+        for i in 0..self.bus.len() {
+            let _ = self.bus.write_register(i, ct::BUS_WATCHDOG, &[0], None);
+        }
+        off
     }
 
     fn counters(&self) -> ServoCounters {

@@ -68,10 +68,10 @@ pub mod port;
 pub mod servo_bus;
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use crate::config::{Config, OnFault};
-use crate::cycle::{Command, Devices, Fault, Reading, MAX_JOINTS};
+use crate::cycle::{Command, Devices, Fault, Reading, StopPlan, MAX_JOINTS};
 
 pub use dynamixel_servos::{DynamixelServos, FAST_SYNC_MIN_FIRMWARE};
 pub use imu::Imu;
@@ -300,7 +300,8 @@ impl DynamixelXsens {
             (Some(p), Some(m)) => Some(Imu::new(p, m, need_pitch, need_rate)),
             _ => None,
         };
-        let servos = DynamixelServos::new(bus, &servos, config.cycle.rate_hz, lat.ms());
+        let servos = DynamixelServos::new(bus, &servos, config.cycle.rate_hz, lat.ms())
+            .with_safety(&config.safety);
         Ok(Testbed::new(servos, imu, report))
     }
 
@@ -475,41 +476,59 @@ impl<S: Servos, A: AttitudeSensor> Devices for Testbed<S, A> {
         self.servos.write_goals(&cmd.q[..self.n])
     }
 
-    fn stop(&mut self, how: OnFault) -> Result<(), Fault> {
+    fn confirm_start(&mut self, out: &mut Reading) -> Result<(), Fault> {
+        if self.state != State::Started {
+            return Err(Fault::new(
+                "runner",
+                "the start was confirmed before the start-up",
+            ));
+        }
+        self.servos.initial_positions(&mut self.q[..self.n])?;
+        out.q[..self.n].copy_from_slice(&self.q[..self.n]);
+        let joints = (0..self.n)
+            .map(|i| format!("{:+.4}", self.q[i]))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let line = format!(
+            "{}: positions read again before Torque Enable [{joints}] rad",
+            self.servos.label()
+        );
+        self.say(&line);
+        Ok(())
+    }
+
+    fn stop(&mut self, plan: StopPlan) -> Result<(), Fault> {
         if self.state != State::Enabled {
             self.state = State::Stopped;
             return Ok(());
         }
         self.state = State::Stopped;
-        match how {
-            OnFault::Hold => {
-                let r = self.servos.hold();
-                let line = format!(
-                    "{}: stop: holding the last goals, torque on{}",
-                    self.servos.label(),
-                    if r.is_err() {
-                        " (the resend failed)"
-                    } else {
-                        ""
-                    }
-                );
-                self.say(&line);
-                r
+        let label = self.servos.label().to_string();
+        if plan.how == OnFault::Hold && plan.bus_usable {
+            let r = self.servos.hold();
+            let line = format!(
+                "{label}: stop: holding the last goals with the torque on for {} s (safety.hold_s){}",
+                plan.hold_s,
+                if r.is_err() { " (the resend failed)" } else { "" }
+            );
+            self.say(&line);
+            if let Err(f) = r {
+                // a hold that cannot be sent is no hold: off at once
+                let _ = self.servos.torque_off();
+                return Err(f);
             }
-            OnFault::TorqueOff => {
-                let r = self.servos.torque_off();
-                let line = format!(
-                    "{}: stop: torque off{}",
-                    self.servos.label(),
-                    match &r {
-                        Ok(()) => String::new(),
-                        Err(f) => format!(" (not confirmed: {f})"),
-                    }
-                );
-                self.say(&line);
-                r
-            }
+            std::thread::sleep(Duration::from_secs_f64(plan.hold_s));
         }
+        let r = self.servos.torque_off();
+        let line = format!(
+            "{label}: stop: torque off{}",
+            match &r {
+                Ok(()) => " (confirmed by every servo)".to_string(),
+                Err(f) => format!(" NOT confirmed: {f}"),
+            }
+        );
+        self.say(&line);
+        r
     }
 
     /// `imu_age_s`, `imu_counter`, `bus_missed`, `bus_crc_errors`, `bus_late_bytes`, then

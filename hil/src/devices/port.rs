@@ -168,6 +168,11 @@ impl Port {
         Ok(())
     }
 
+    /// The descriptor (the emergency paths write to it; the guardian gets a duplicate).
+    pub fn raw_fd(&self) -> RawFd {
+        self.fd()
+    }
+
     fn fd(&self) -> RawFd {
         self.tty.as_raw_fd()
     }

@@ -1,7 +1,15 @@
 //! The Dynamixel bus: start-up transactions (ping, read, write, each awaiting its status packet),
-//! and the two per-cycle transactions, one Sync Read (or Fast Sync Read) of Present Position
+//! and the two per-cycle transactions, one Sync Read (or Fast Sync Read) of the cycle block
 //! from every servo and one Sync Write of Goal Position to every servo. Never per-servo round
 //! trips in a cycle.
+//!
+//! The cycle block ([`CycleBlock`]) is mapped through Indirect Address at start-up: Torque
+//! Enable, Hardware Error Status, Bus Watchdog, Realtime Tick, then the present values, so that
+//! the one read per cycle also proves each reply fresh (its tick against the request's send
+//! time, [`crate::safety::freshness`]) and the servo healthy (torque on, no hardware error, the
+//! watchdog not expired). A stale reply counts as a missed one; torque found off or an expired
+//! watchdog is a fault naming the servo. In Position mode (3) the positions are taken within
+//! one turn (0..4095), as the servo itself reports them once the torque is on.
 //!
 //! With `servos.present` asking for velocity and/or current, the same one read covers the
 //! contiguous span down to Present Velocity (128, 8 bytes) or Present Current (126, 10 bytes)
@@ -32,21 +40,26 @@ use std::time::{Duration, Instant};
 use crate::config::{JointLimits, ReadMode, ServosConfig};
 use crate::cycle::{Fault, MAX_JOINTS};
 use crate::dynamixel::control_table::{
-    self as ct, HardwareErrorStatus, PresentSpan, PresentState, Register, TICKS_PER_TURN,
+    self as ct, CycleBlock, CycleState, HardwareErrorStatus, PresentSpan, PresentState, Register,
+    TICKS_PER_TURN,
 };
 use crate::dynamixel::decoder::StreamDecoder;
 use crate::dynamixel::packet;
 use crate::dynamixel::status::StatusError;
 use crate::dynamixel::transaction::SyncReadPlan;
 use crate::dynamixel::FrameError;
+use crate::io_meter::monotonic_ns;
+use crate::safety::freshness::{TickClock, Verdict};
+use crate::safety::Source;
 
 use super::port::Port;
 
 /// Bytes read per servo every cycle with `servos.present = ["position"]` (the default): Present
 /// Position. With velocity or current the read is longer: [`ServoBus::present_register`].
 pub const READ_LEN: u16 = ct::PRESENT_POSITION.len;
-/// The most bytes per servo a cycle's read may have: Present Current..Present Position.
-pub const MAX_READ_LEN: usize = ct::PRESENT_STATE.len as usize;
+/// The most bytes per servo a cycle's read may have: the cycle block with Present
+/// Current..Present Position.
+pub const MAX_READ_LEN: usize = 5 + ct::PRESENT_STATE.len as usize;
 /// Max Position Limit (48) and Min Position Limit (52), 4 bytes each, read together.
 pub const POSITION_LIMITS: Register = Register {
     address: 48,
@@ -159,14 +172,17 @@ pub struct BusStats {
     pub late_bytes: u64,
     /// Well-formed packets that answered nothing asked.
     pub stray_packets: u64,
+    /// Replies refused as stale: their Realtime Tick shows they answer an earlier request
+    /// (counted in `missed` too).
+    pub stale: u64,
 }
 
-/// A status packet's error byte and up to 16 data bytes, copied out of the decoder.
+/// A status packet's error byte and up to 32 data bytes, copied out of the decoder.
 #[derive(Clone, Copy, Debug)]
 pub struct Status {
     /// The error byte.
     pub error: StatusError,
-    data: [u8; 16],
+    data: [u8; 32],
     len: usize,
 }
 
@@ -198,6 +214,8 @@ pub struct ServoInfo {
     pub min_position: i32,
     /// Max Position Limit.
     pub max_position: i32,
+    /// Bus Watchdog (0 off, 1..=127 armed, 0xFF expired: an earlier session's).
+    pub bus_watchdog: u8,
 }
 
 /// The servo bus.
@@ -234,14 +252,25 @@ pub struct ServoBus {
     goals: [i32; MAX_JOINTS],
     goals_sent: bool,
     stats: BusStats,
+    block: CycleBlock,
+    clocks: [TickClock; MAX_JOINTS],
+    /// CLOCK_MONOTONIC when the last group read's request was sent \[ns\].
+    sent_ns: u64,
+    /// The last cycle state of each servo.
+    health: [CycleState; MAX_JOINTS],
+    /// Positions within one turn (Position mode), per servo.
+    one_turn: [bool; MAX_JOINTS],
+    /// Torque Enable has been confirmed on: torque found off is then a fault.
+    enabled: bool,
 }
 
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 enum Miss {
     #[default]
     Silent,
     BadCrc,
     Refused(StatusError),
+    Stale(f64),
 }
 
 impl ServoBus {
@@ -262,7 +291,9 @@ impl ServoBus {
         let fast = config.read == ReadMode::FastSync;
         let span = config.present_span();
         let reg = span.register();
-        let plan = SyncReadPlan::new(reg.address, reg.len, &ids[..n], fast)
+        let block = CycleBlock::new(span);
+        let read = block.register();
+        let plan = SyncReadPlan::new(read.address, read.len, &ids[..n], fast)
             .map_err(|e| Fault::new(label.clone(), e.to_string()))?;
         let mut request = [0u8; 64];
         let request_len = plan
@@ -304,6 +335,12 @@ impl ServoBus {
             goals: [0; MAX_JOINTS],
             goals_sent: false,
             stats: BusStats::default(),
+            block,
+            clocks: [TickClock::new(config.freshness_ms); MAX_JOINTS],
+            sent_ns: 0,
+            health: [CycleState::default(); MAX_JOINTS],
+            one_turn: [false; MAX_JOINTS],
+            enabled: false,
         })
     }
 
@@ -342,10 +379,41 @@ impl ServoBus {
         self.span
     }
 
-    /// The register the per-cycle read covers: Present Position (132, 4 bytes), or down to
-    /// Present Velocity (128, 8) or Present Current (126, 10).
+    /// The present values the per-cycle read covers: Present Position (132, 4 bytes), or down
+    /// to Present Velocity (128, 8) or Present Current (126, 10).
     pub fn present_register(&self) -> Register {
         self.present
+    }
+
+    /// What the per-cycle read gets from each servo: the cycle block at Indirect Data 1.
+    pub fn block(&self) -> CycleBlock {
+        self.block
+    }
+
+    /// The last cycle state of the servo at `index`.
+    pub fn health(&self, index: usize) -> CycleState {
+        self.health[index]
+    }
+
+    /// Takes positions within one turn for the servo at `index` (Position mode).
+    pub fn set_one_turn(&mut self, index: usize, on: bool) {
+        self.one_turn[index] = on;
+    }
+
+    /// The port's descriptor (for the emergency paths and the guardian).
+    pub fn raw_fd(&self) -> std::os::fd::RawFd {
+        self.port.raw_fd()
+    }
+
+    /// The Sync Write of Torque Enable = 0 to every servo, encoded into `buf` (the emergency
+    /// paths send it without this struct); its length.
+    pub fn torque_off_packet(&self, buf: &mut [u8]) -> Result<usize, Fault> {
+        let entries: [(u8, [u8; 1]); MAX_JOINTS] =
+            core::array::from_fn(|i| (self.joints[i].id, [0u8]));
+        let slices: [(u8, &[u8]); MAX_JOINTS] =
+            core::array::from_fn(|i| (entries[i].0, &entries[i].1[..]));
+        packet::sync_write(buf, ct::TORQUE_ENABLE.address, 1, &slices[..self.n])
+            .map_err(|e| Fault::new(self.label.clone(), e.to_string()))
     }
 
     /// The joints' velocities \[rad/s\] of the last read (a servo that did not answer keeps its
@@ -363,7 +431,11 @@ impl ServoBus {
     /// Takes the present state of the servo at `index` and converts it at the joint.
     fn take_present(&mut self, index: usize, p: PresentState) {
         let j = &self.joints[index];
-        self.ticks[index] = p.position;
+        self.ticks[index] = if self.one_turn[index] {
+            p.position.rem_euclid(TICKS_PER_TURN as i32)
+        } else {
+            p.position
+        };
         self.qd[index] = j.velocity_rad_s(p.velocity);
         self.amps[index] = j.current_a(p.current, self.current_unit_ma);
     }
@@ -384,7 +456,7 @@ impl ServoBus {
     }
 
     fn io_fault(&self, what: &str, e: std::io::Error) -> Fault {
-        Fault::new(self.label.clone(), format!("{what}: {e}"))
+        Fault::of(Source::Bus, self.label.clone(), format!("{what}: {e}"))
     }
 
     fn count_crc(&mut self, e: &FrameError) {
@@ -434,8 +506,8 @@ impl ServoBus {
                             if let Ok(st) = p.status() {
                                 let mut s = Status {
                                     error: st.error,
-                                    data: [0; 16],
-                                    len: st.params.len().min(16),
+                                    data: [0; 32],
+                                    len: st.params.len().min(32),
                                 };
                                 s.data[..s.len].copy_from_slice(&st.params[..s.len]);
                                 found = Some(s);
@@ -585,6 +657,7 @@ impl ServoBus {
         let d = lim.data();
         let max_position = i32::from_le_bytes([d[0], d[1], d[2], d[3]]);
         let min_position = i32::from_le_bytes([d[4], d[5], d[6], d[7]]);
+        let bus_watchdog = byte(self.read_register(index, ct::BUS_WATCHDOG)?);
         self.write_replies[index] = status_return_level >= 2;
         Ok(ServoInfo {
             model,
@@ -596,7 +669,56 @@ impl ServoBus {
             operating_mode,
             min_position,
             max_position,
+            bus_watchdog,
         })
+    }
+
+    /// Maps the cycle block through Indirect Address on the servo at `index` and reads the
+    /// mapping back.
+    pub fn map_cycle_block(&mut self, index: usize) -> Result<(), Fault> {
+        let (bytes, len) = self.block.mapping();
+        let reg = Register {
+            address: ct::INDIRECT_ADDRESS_1,
+            len: len as u16,
+            name: "Indirect Address",
+        };
+        self.write_register(index, reg, &bytes[..len], None)?;
+        let back = self.read_register(index, reg)?;
+        if back.data() != &bytes[..len] {
+            return Err(Fault::new(
+                self.names[index].clone(),
+                format!(
+                    "Indirect Address 1.. reads {:?} after writing {:?}",
+                    back.data(),
+                    &bytes[..len]
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Writes `data` at `reg` of the servo at `index` and reads it back; a different value is
+    /// a fault naming the servo and the register.
+    pub fn write_confirmed(
+        &mut self,
+        index: usize,
+        reg: Register,
+        data: &[u8],
+    ) -> Result<(), Fault> {
+        self.write_register(index, reg, data, None)?;
+        let back = self.read_register(index, reg)?;
+        if back.data() != data {
+            return Err(Fault::new(
+                self.names[index].clone(),
+                format!(
+                    "{} ({}) reads {:?} after writing {data:?}",
+                    reg.name,
+                    reg.address,
+                    back.data()
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The hardware error of the servo at `index`, named ("Overload Error"), for a fault.
@@ -607,37 +729,74 @@ impl ServoBus {
         }
     }
 
-    /// One Sync Read (or Fast Sync Read) of Present Position (and, as configured, Velocity and
-    /// Current: [`present_register`](Self::present_register)) from every servo; the positions
+    /// One Sync Read (or Fast Sync Read) of the cycle block from every servo: the positions
     /// \[rad\] into `q`, the velocities and currents kept ([`velocities`](Self::velocities),
-    /// [`currents`](Self::currents)); a servo that did not answer keeps its last values.
-    /// Faults: a hardware error, `max_missed` replies of one servo missed in a row,
-    /// `max_crc_errors` CRC errors in the window.
+    /// [`currents`](Self::currents)), the health bytes checked; a servo that did not answer, or
+    /// whose reply answers an earlier request (its Realtime Tick), keeps its last values.
+    /// Faults: a hardware error, torque found off or the Bus Watchdog expired (after Torque
+    /// Enable), a Realtime Tick that jumped (the servo restarted), `max_missed` replies of one
+    /// servo missed or stale in a row, `max_crc_errors` CRC errors in the window.
     #[allow(clippy::needless_range_loop)] // parallel fixed arrays, by servo index
     pub fn read_positions(&mut self, q: &mut [f64]) -> Result<(), Fault> {
         let crc_before = self.stats.crc_errors;
-        self.collect()?;
+        self.collect(self.timeout)?;
         let crc_now = (self.stats.crc_errors - crc_before) as u32;
         let mut alert = None;
         for i in 0..self.n {
-            let present = self
+            let reply = self
                 .plan
                 .reply_at(i)
-                .map(|r| (r.error, self.span.decode(r.data)));
-            match present {
-                Some((error, Some(p))) => {
-                    self.take_present(i, p);
+                .map(|r| (r.error, self.block.decode(r.data)));
+            match reply {
+                Some((error, Some(st))) => {
+                    let hw = error.hardware_alert() || st.hardware_error != 0;
+                    if hw {
+                        alert.get_or_insert(i);
+                    }
+                    match self.clocks[i].check(st.tick, self.sent_ns) {
+                        Verdict::Fresh => {}
+                        Verdict::Stale { age_ms } => {
+                            self.missed[i] += 1;
+                            self.stats.missed += 1;
+                            self.stats.stale += 1;
+                            self.miss_reason[i] = Miss::Stale(age_ms);
+                            q[i] = self.joints[i].to_rad(self.ticks[i]);
+                            continue;
+                        }
+                        Verdict::Jumped { ahead_ms } => {
+                            return Err(Fault::new(
+                                self.names[i].clone(),
+                                format!(
+                                    "its Realtime Tick jumped {ahead_ms:.0} ms ahead of this cycle's request: the servo restarted (a brown-out?)"
+                                ),
+                            ));
+                        }
+                    }
+                    self.health[i] = st;
+                    self.take_present(i, st.present);
                     self.missed[i] = 0;
-                    if error.hardware_alert() && alert.is_none() {
-                        alert = Some(i);
+                    // (a hardware error is said below, and it explains a torque found off)
+                    if self.enabled && !hw {
+                        if st.bus_watchdog == ct::BUS_WATCHDOG_EXPIRED {
+                            return Err(Fault::new(
+                                self.names[i].clone(),
+                                "its Bus Watchdog expired (no instruction for longer than safety.bus_watchdog_ms): the servo stopped and refuses goals",
+                            ));
+                        }
+                        if st.torque == 0 {
+                            return Err(Fault::new(
+                                self.names[i].clone(),
+                                "torque found off (a brown-out or a reboot clears it; the runner did not): the joint is not driven",
+                            ));
+                        }
                     }
                 }
                 Some((error, None)) => {
                     self.missed[i] += 1;
                     self.miss_reason[i] = Miss::Refused(error);
                     self.stats.missed += 1;
-                    if error.hardware_alert() && alert.is_none() {
-                        alert = Some(i);
+                    if error.hardware_alert() {
+                        alert.get_or_insert(i);
                     }
                 }
                 None => {
@@ -683,10 +842,13 @@ impl ServoBus {
                     Miss::Silent => String::new(),
                     Miss::BadCrc => " (the last one arrived with a bad CRC)".into(),
                     Miss::Refused(e) => format!(" (the last one: {e})"),
+                    Miss::Stale(age) => format!(
+                        " (the last one answered an earlier request: its Realtime Tick is {age:.1} ms older than this cycle's request; a late reply, an adapter's latency timer?)"
+                    ),
                 };
                 return Err(Fault::new(
                     self.names[i].clone(),
-                    format!("{} replies missed in a row{why}", self.missed[i]),
+                    format!("{} replies missed or stale in a row{why}", self.missed[i]),
                 ));
             }
         }
@@ -694,23 +856,22 @@ impl ServoBus {
     }
 
     /// Sends the read request and collects the replies into the plan until all are there or
-    /// the timeout passes.
-    fn collect(&mut self) -> Result<(), Fault> {
+    /// `timeout` passes.
+    fn collect(&mut self, timeout: Duration) -> Result<(), Fault> {
         // Bytes still queued can only be the tail of a transaction that ended early (a reply
-        // after the timeout, a stray packet): drop them, or they would pass for this cycle's
-        // replies. Every cycle, even after a complete transaction: a reply of cycle k that
-        // comes after cycle k+1's drain completes k+1's plan with a stale position, and k+1's
-        // own reply then waits in the queue; only a drain in k+2 ends that. (Skipping the
-        // drain after complete transactions saved one read(2) a cycle and kept such a servo
-        // one cycle stale for good.)
+        // after the timeout, a stray packet): drop them. Every cycle, even after a complete
+        // transaction: a reply of cycle k that comes after cycle k+1's drain would complete
+        // k+1's plan; its Realtime Tick then shows it stale, and k+1's own reply waits in the
+        // queue until the next drain.
         self.drain()?;
         self.decoder.clear();
         self.plan.begin_cycle();
+        self.sent_ns = monotonic_ns();
         self.port
-            .write_all(&self.request[..self.request_len], self.timeout)
+            .write_all(&self.request[..self.request_len], timeout)
             .map_err(|e| self.io_fault("write", e))?;
         self.stats.sync_reads += 1;
-        let deadline = Instant::now() + self.timeout;
+        let deadline = Instant::now() + timeout;
         while !self.plan.is_complete() {
             let got = self
                 .port
@@ -748,12 +909,14 @@ impl ServoBus {
         Ok(())
     }
 
-    /// The initial positions: one Sync Read with every servo answering (three attempts); a
+    /// The positions before the motion: one Sync Read with every servo answering (three
+    /// attempts, the start-up's long timeout, so that each reply is paired with its request
+    /// for certain), which also sets each servo's clock reference for the freshness check; a
     /// hardware error is a fault.
     #[allow(clippy::needless_range_loop)] // parallel fixed arrays, by servo index
     pub fn initial_positions(&mut self, q: &mut [f64]) -> Result<(), Fault> {
         for attempt in 0..3 {
-            self.collect()?;
+            self.collect(self.startup_timeout)?;
             if self.plan.is_complete() || attempt == 2 {
                 break;
             }
@@ -764,26 +927,30 @@ impl ServoBus {
             "Sync Read"
         };
         for i in 0..self.n {
-            let present = self
+            let reply = self
                 .plan
                 .reply_at(i)
-                .map(|r| (r.error, self.span.decode(r.data)));
-            match present {
-                Some((error, _)) if error.hardware_alert() => {
+                .map(|r| (r.error, self.block.decode(r.data)));
+            match reply {
+                Some((error, st))
+                    if error.hardware_alert() || st.is_some_and(|s| s.hardware_error != 0) =>
+                {
                     let what = self.hardware_error_text(i);
                     return Err(Fault::new(
                         self.names[i].clone(),
                         format!("hardware error: {what}"),
                     ));
                 }
-                Some((_, Some(p))) => {
-                    self.take_present(i, p);
+                Some((_, Some(st))) => {
+                    self.clocks[i].calibrate(st.tick, self.sent_ns);
+                    self.health[i] = st;
+                    self.take_present(i, st.present);
                     q[i] = self.joints[i].to_rad(self.ticks[i]);
                 }
                 Some((error, None)) => {
                     return Err(Fault::new(
                         self.names[i].clone(),
-                        format!("the {read} of {}: {error}", self.present.name),
+                        format!("the {read} of {}: {error}", self.block.register().name),
                     ))
                 }
                 None => {
@@ -791,8 +958,8 @@ impl ServoBus {
                         self.names[i].clone(),
                         format!(
                             "no reply to the {read} of {} (3 attempts, {} ms each)",
-                            self.present.name,
-                            self.timeout.as_secs_f64() * 1e3
+                            self.block.register().name,
+                            self.startup_timeout.as_secs_f64() * 1e3
                         ),
                     ))
                 }
@@ -871,10 +1038,30 @@ impl ServoBus {
                 first_error.get_or_insert(f);
             }
         }
+        self.enabled = on && first_error.is_none();
         match first_error {
             None => Ok(()),
             Some(f) => Err(f),
         }
+    }
+
+    /// Reads Goal Position back from every servo and compares it with the goals sent last.
+    pub fn confirm_goals(&mut self) -> Result<(), Fault> {
+        for i in 0..self.n {
+            let st = self.read_register(i, ct::GOAL_POSITION)?;
+            let d = st.data();
+            let got = i32::from_le_bytes([d[0], d[1], d[2], d[3]]);
+            if got != self.goals[i] {
+                return Err(Fault::new(
+                    self.names[i].clone(),
+                    format!(
+                        "Goal Position reads {got} ticks after the first goal {} ticks was sent (a tripped Bus Watchdog or a position limit refuses goals)",
+                        self.goals[i]
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     fn torque_off_broadcast(&mut self) -> Result<(), Fault> {

@@ -215,6 +215,151 @@ impl PresentSpan {
     }
 }
 
+/// Realtime Tick (RAM, read only): the servo's own millisecond clock, 0..=32767, wrapping.
+pub const REALTIME_TICK: Register = reg(120, 2, "Realtime Tick");
+/// Indirect Address 1 (RAM): 28 two-byte addresses from 168, each naming the control-table
+/// byte that Indirect Data 1 + k stands for (e-Manual, X series "Indirect Address").
+pub const INDIRECT_ADDRESS_1: u16 = 168;
+/// Indirect Data 1 (RAM): 28 bytes from 224, each the byte its Indirect Address names.
+pub const INDIRECT_DATA_1: u16 = 224;
+/// Indirect Address/Data entries 1..=28 (the ones reachable from 168/224).
+pub const INDIRECT_ENTRIES: usize = 28;
+/// Period of the Realtime Tick \[ticks\]: it counts milliseconds modulo 32768.
+pub const REALTIME_TICK_PERIOD: u16 = 32768;
+/// Lowest firmware with Bus Watchdog (98) on X430/X540 (e-Manual, "Bus Watchdog(98)": "available
+/// from firmware v38").
+pub const BUS_WATCHDOG_MIN_FIRMWARE: u8 = 38;
+/// Unit of Bus Watchdog \[ms\].
+pub const BUS_WATCHDOG_UNIT_MS: u32 = 20;
+/// The value Bus Watchdog (98) reads after it expired (Bus Watchdog Error): −1.
+pub const BUS_WATCHDOG_EXPIRED: u8 = 0xFF;
+/// Unit of Profile Velocity (112): 0.229 rev/min.
+pub const PROFILE_VELOCITY_UNIT_RPM: f64 = 0.229;
+/// Unit of Profile Acceleration (108): 214.577 rev/min².
+pub const PROFILE_ACCELERATION_UNIT_RPM2: f64 = 214.577;
+
+/// Profile Velocity units for `rad_s` \[rad/s\] (rounded down, at least 1 so that 0, which
+/// means "no limit", is never written for a finite cap).
+pub fn profile_velocity_units(rad_s: f64) -> u32 {
+    let rpm = rad_s * 60.0 / TAU;
+    ((rpm / PROFILE_VELOCITY_UNIT_RPM).floor() as u32).max(1)
+}
+
+/// Profile Acceleration units for `rad_s2` \[rad/s²\] (rounded down, at least 1).
+pub fn profile_acceleration_units(rad_s2: f64) -> u32 {
+    let rpm2 = rad_s2 * 3600.0 / TAU;
+    ((rpm2 / PROFILE_ACCELERATION_UNIT_RPM2).floor() as u32).max(1)
+}
+
+/// What one servo says in each cycle's read: the health bytes, the Realtime Tick and the
+/// present values, from one contiguous run of Indirect Data mapped at start-up.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CycleState {
+    /// Torque Enable (64).
+    pub torque: u8,
+    /// Hardware Error Status (70).
+    pub hardware_error: u8,
+    /// Bus Watchdog (98): 0 off, 1..=127 armed, 0xFF expired.
+    pub bus_watchdog: u8,
+    /// Realtime Tick (120) \[ms, modulo 32768\].
+    pub tick: u16,
+    /// Present Current, Velocity, Position as the span has them.
+    pub present: PresentState,
+}
+
+/// The per-cycle read through Indirect Address: Torque Enable (64), Hardware Error Status
+/// (70), Bus Watchdog (98), Realtime Tick (120, 2 bytes), then the [`PresentSpan`]'s bytes, at
+/// Indirect Data 1 (224). One Sync Read (or Fast Sync Read) of [`len`](Self::len) bytes at 224
+/// then gets all of it.
+///
+/// ```
+/// use uvms_hil::dynamixel::control_table::{CycleBlock, PresentSpan};
+/// let b = CycleBlock::new(PresentSpan::POSITION);
+/// assert_eq!(b.len(), 9);
+/// assert_eq!(&b.targets()[..9], &[64, 70, 98, 120, 121, 132, 133, 134, 135]);
+/// let s = b.decode(&[1, 0, 5, 0x34, 0x12, 0x00, 0x08, 0, 0]).unwrap();
+/// assert_eq!((s.torque, s.bus_watchdog, s.tick, s.present.position), (1, 5, 0x1234, 2048));
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CycleBlock {
+    span: PresentSpan,
+}
+
+impl CycleBlock {
+    /// Bytes before the present values.
+    const HEAD: usize = 5;
+
+    /// The block for `span`.
+    pub const fn new(span: PresentSpan) -> CycleBlock {
+        CycleBlock { span }
+    }
+
+    /// The present values' span.
+    pub const fn span(self) -> PresentSpan {
+        self.span
+    }
+
+    /// Bytes per servo.
+    pub const fn len(self) -> usize {
+        Self::HEAD + self.span.register().len as usize
+    }
+
+    /// Never empty.
+    pub const fn is_empty(self) -> bool {
+        false
+    }
+
+    /// The register read each cycle: Indirect Data 1, [`len`](Self::len) bytes.
+    pub const fn register(self) -> Register {
+        reg(
+            INDIRECT_DATA_1,
+            self.len() as u16,
+            "Indirect Data (the cycle block)",
+        )
+    }
+
+    /// The control-table address each Indirect Data byte stands for, in order (the first
+    /// [`len`](Self::len) entries are used).
+    pub fn targets(self) -> [u16; INDIRECT_ENTRIES] {
+        let mut t = [0u16; INDIRECT_ENTRIES];
+        t[0] = TORQUE_ENABLE.address;
+        t[1] = HARDWARE_ERROR_STATUS.address;
+        t[2] = BUS_WATCHDOG.address;
+        t[3] = REALTIME_TICK.address;
+        t[4] = REALTIME_TICK.address + 1;
+        let r = self.span.register();
+        for k in 0..r.len {
+            t[Self::HEAD + usize::from(k)] = r.address + k;
+        }
+        t
+    }
+
+    /// The Write that maps the block: the bytes to write at Indirect Address 1 (two per entry,
+    /// little-endian), `2 * len` of them.
+    pub fn mapping(self) -> ([u8; 2 * INDIRECT_ENTRIES], usize) {
+        let mut b = [0u8; 2 * INDIRECT_ENTRIES];
+        let t = self.targets();
+        for k in 0..self.len() {
+            b[2 * k..2 * k + 2].copy_from_slice(&t[k].to_le_bytes());
+        }
+        (b, 2 * self.len())
+    }
+
+    /// Decodes one servo's bytes; `None` for any other length.
+    pub fn decode(self, data: &[u8]) -> Option<CycleState> {
+        if data.len() != self.len() {
+            return None;
+        }
+        Some(CycleState {
+            torque: data[0],
+            hardware_error: data[1],
+            bus_watchdog: data[2],
+            tick: u16::from_le_bytes([data[3], data[4]]),
+            present: self.span.decode(&data[Self::HEAD..])?,
+        })
+    }
+}
+
 /// Operating Mode (address 11) values.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u8)]

@@ -273,6 +273,34 @@ impl FakeServo {
         self.table[126..128].copy_from_slice(&current.to_le_bytes());
     }
 
+    /// `len` bytes from `addr`, Indirect Data (224..252) read through its Indirect Address
+    /// (168..224), as on the real servo.
+    pub fn read_bytes(&self, addr: usize, len: usize) -> Vec<u8> {
+        (addr..addr + len)
+            .map(|a| match Self::indirect_target(&self.table, a) {
+                Some(t) => self.table[t],
+                None => self.table[a],
+            })
+            .collect()
+    }
+
+    fn indirect_target(table: &[u8; 256], a: usize) -> Option<usize> {
+        if (224..252).contains(&a) {
+            let k = a - 224;
+            let t = usize::from(u16::from_le_bytes([table[168 + 2 * k], table[169 + 2 * k]]));
+            // an unmapped entry (0) reads as itself
+            (t != 0 && t < 256).then_some(t)
+        } else {
+            None
+        }
+    }
+
+    /// Realtime Tick (120): the wall clock's milliseconds since the fake started, modulo 32768.
+    fn tick(&mut self) {
+        let ms = (T0.get_or_init(Instant::now).elapsed().as_millis() % 32768) as u16;
+        self.table[120..122].copy_from_slice(&ms.to_le_bytes());
+    }
+
     fn error_byte(&self, error: u8) -> u8 {
         error | if self.table[70] != 0 { 0x80 } else { 0 }
     }
@@ -288,7 +316,10 @@ impl FakeServo {
         if a == 64 && data.first() == Some(&1) && self.table[70] != 0 {
             return 1; // torque cannot come on with a hardware error latched
         }
-        self.table[a..a + data.len()].copy_from_slice(data);
+        for (k, &b) in data.iter().enumerate() {
+            let t = Self::indirect_target(&self.table, a + k).unwrap_or(a + k);
+            self.table[t] = b;
+        }
         if self.table[64] != 0 {
             let goal = i32::from_le_bytes(self.table[116..120].try_into().unwrap());
             self.set_i32(132, goal);
@@ -296,6 +327,8 @@ impl FakeServo {
         0
     }
 }
+
+static T0: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
 
 /// The fake bus' state, shared with the test.
 #[derive(Debug, Default)]
@@ -464,6 +497,9 @@ fn status_into(out: &mut Vec<u8>, id: u8, error: u8, params: &[u8], corrupt: boo
 
 fn handle(st: &mut BusState, id: u8, inst: u8, p: &[u8], out: &mut Vec<u8>) {
     let u16_at = |i: usize| u16::from_le_bytes([p[i], p[i + 1]]);
+    for s in &mut st.servos {
+        s.tick();
+    }
     match Instruction::from_code(inst) {
         Some(Instruction::Ping) => {
             st.log.push(Event::Ping(id));
@@ -480,7 +516,7 @@ fn handle(st: &mut BusState, id: u8, inst: u8, p: &[u8], out: &mut Vec<u8>) {
                 let (a, l) = (usize::from(addr), usize::from(len));
                 if a + l <= 256 {
                     let e = s.error_byte(0);
-                    let data = s.table[a..a + l].to_vec();
+                    let data = s.read_bytes(a, l);
                     status_into(out, id, e, &data, false);
                 } else {
                     status_into(out, id, s.error_byte(7), &[], false);
@@ -519,7 +555,7 @@ fn handle(st: &mut BusState, id: u8, inst: u8, p: &[u8], out: &mut Vec<u8>) {
                 let mut cut = None;
                 for (k, &i) in ids.iter().enumerate() {
                     if let Some(s) = st.servos.iter().find(|s| s.id == i) {
-                        blocks.push((i, s.error_byte(0), s.table[a..a + l].to_vec()));
+                        blocks.push((i, s.error_byte(0), s.read_bytes(a, l)));
                         if st.silent.contains(&i) && cut.is_none() {
                             cut = Some(k);
                         }
@@ -546,7 +582,7 @@ fn handle(st: &mut BusState, id: u8, inst: u8, p: &[u8], out: &mut Vec<u8>) {
                         continue;
                     }
                     if let Some(s) = st.servos.iter().find(|s| s.id == i) {
-                        let data = s.table[a..a + l].to_vec();
+                        let data = s.read_bytes(a, l);
                         let corrupt = st.corrupt.contains(&i);
                         status_into(out, i, s.error_byte(0), &data, corrupt);
                     }
@@ -787,6 +823,7 @@ fifo_priority = 0
 
 [safety]
 on_fault = "{on_fault}"
+hold_s = 0.2
 "#,
             fmu = find_fmu("UvmsZmpController.fmu")
                 .unwrap_or_else(|| workspace_root().join("target/fmu/UvmsZmpController.fmu"))

@@ -150,7 +150,8 @@ def test_stream_checksums_and_pitch_convention(twin_factory, sdk_bus_factory, im
     times = [m["sample_time_fine"] for m in stepped]
     assert times == list(range(10, 10 * len(times) + 1, 10))  # one packet per 1 ms step
     assert len(stepped) == 120
-    assert stepped[0]["xdis"] == [0x1020, 0x1060, 0x2030, 0x8020]
+    assert stepped[0]["xdis"] == [0x1020, 0x1060, 0x2030, 0x8020, 0xE020]
+    assert {m["status_word"] for m in seen} == {0x3}  # self test passed, filter valid
     pitches = [m["euler"][1] for m in stepped]
     assert max(pitches) - min(pitches) > 0.01  # the arm moved the floater
 

@@ -90,7 +90,8 @@ def test_quit_command_and_bad_arguments(tmp_path):
         assert p.returncode == 2 and err.startswith(("uvms_twin:", "usage:")), (args, err)
 
 
-def test_lockstep_timing(twin, sdk_bus_factory):
+def test_lockstep_timing(twin_factory, sdk_bus_factory):
+    twin = twin_factory("--tick", "plant")
     bus = sdk_bus_factory(twin.servo_port)
     ph, port = bus.ph, bus.port
     sr = GroupSyncRead(port, ph, 132, 4)
@@ -119,7 +120,7 @@ def test_lockstep_timing(twin, sdk_bus_factory):
         assert st["commands"] == [pytest.approx(m.to_rad(goal[i])) for i in (1, 2, 3)]
         for i in (1, 2, 3):
             assert sr.getData(i, 132, 4) == m.to_ticks(st["outputs"][f"q_{i}"])
-        assert ph.read2ByteTxRx(port, 1, 120)[0] == k  # Realtime Tick: plant time in ms
+        assert ph.read2ByteTxRx(port, 1, 120)[0] == k  # --tick plant: plant time in ms
     # a Sync Write of another item does not step
     led = GroupSyncWrite(port, ph, 65, 1)
     for i in (1, 2, 3):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .faults import FaultError, parse as parse_fault
 from .plant import PlantError
-from .servo import TORQUE_CONSTANT_NM_PER_A
+from .servo import TICK_PLANT, TICK_WALL, TORQUE_CONSTANT_NM_PER_A
 from .twin import LOCKSTEP, REALTIME, Config, TwinError, run
 
 REPO = Path(__file__).resolve().parents[3]
@@ -50,6 +50,27 @@ def _int0(text: str) -> int:
     return int(text, 0)
 
 
+def _id_value(text: str):
+    """ID=VALUE (both integers) as (id, value)."""
+    dxl_id, sep, value = text.partition("=")
+    try:
+        if not sep:
+            raise ValueError
+        return int(dxl_id, 0), int(value, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not ID=INTEGER") from None
+
+
+def _model(text: str):
+    """NUM (every servo) or ID=NUM (one servo) as (None or id, model number)."""
+    if "=" in text:
+        return _id_value(text)
+    try:
+        return None, int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a Model Number or ID=NUM") from None
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m uvms_twin",
@@ -71,7 +92,10 @@ def parser() -> argparse.ArgumentParser:
                    help="ticks at q = 0 rad, one for all or one per id (%(default)s)")
     p.add_argument("--direction", type=int, nargs="+", default=[1],
                    help="+1: ticks increase with q, -1: decrease; one or one per id")
-    p.add_argument("--model", type=int, default=1020, help="Model Number (1020 XM430-W350)")
+    p.add_argument("--model", type=_model, action="append", default=[], metavar="[ID=]NUM",
+                   help="Model Number of every servo (NUM, default 1020 XM430-W350) or of servo "
+                        "ID (ID=NUM, repeatable; e.g. 2=350 an XL-320); only the number "
+                        "differs, the control table stays the X series'")
     p.add_argument("--firmware", type=int, default=46, help="Firmware Version (%(default)s)")
     p.add_argument("--baud", type=int, default=1_000_000,
                    help="bus speed, sets Baud Rate (8) (%(default)s; a PTY has no speed)")
@@ -95,6 +119,16 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--command-delay", type=int, default=0,
                    help="plant steps between a Goal Position and the step it acts in: 0 "
                         "(default) the next step, 1 as the Jacobi co-simulation master")
+    p.add_argument("--tick", choices=(TICK_WALL, TICK_PLANT), default=TICK_WALL,
+                   help="Realtime Tick (120): 'wall' milliseconds since the twin started "
+                        "(default, as a servo's own clock) or 'plant' the plant time in ms "
+                        "(deterministic in lock-step)")
+    p.add_argument("--tick-offset", type=_id_value, action="append", default=[],
+                   metavar="ID=MS", help="servo ID's Realtime Tick starts at MS (repeatable)")
+    p.add_argument("--present-turns", type=_id_value, action="append", default=[],
+                   metavar="ID=K", help="servo ID's Present Position reads K more turns "
+                   "(ticks + K * 4096) until the turns are reset: torque on in Position "
+                   "Control Mode, a switch to it, a reboot (repeatable)")
     p.add_argument("--fault", type=_fault, action="append", default=[],
                    metavar="NAME[=VALUE]", help="switch a fault on at start (repeatable); "
                    "see README.md")
@@ -119,15 +153,23 @@ def main(argv=None) -> int:
     if a.command_delay < 0:
         print("uvms_twin: --command-delay must be >= 0", file=sys.stderr)
         return 2
+    model = 1020
+    models = {}
+    for dxl_id, number in a.model:
+        if dxl_id is None:
+            model = number
+        else:
+            models[dxl_id] = number
     cfg = Config(plant=a.plant, mode=a.mode or LOCKSTEP, step=a.step, ids=a.ids,
-                 zero_ticks=a.zero_ticks, directions=a.direction, model=a.model,
+                 zero_ticks=a.zero_ticks, directions=a.direction, model=model, models=models,
                  firmware=a.firmware, baud=a.baud, return_delay=a.return_delay,
                  imu_rate=a.imu_rate, imu_idle=a.imu_idle, imu_device_id=a.imu_device_id,
                  command_delay=a.command_delay, faults=a.fault,
                  plant_params=dict(a.plant_param), ports_file=a.ports_file,
                  control=a.control, sysfs_root=a.sysfs_root, log=a.log, log_imu=a.log_imu,
                  quiet=a.quiet, torque_output=a.torque_output,
-                 torque_constant=a.torque_constant)
+                 torque_constant=a.torque_constant, tick=a.tick,
+                 tick_offsets=dict(a.tick_offset), present_turns=dict(a.present_turns))
     try:
         return run(cfg)
     except (TwinError, PlantError, FaultError, OSError) as e:

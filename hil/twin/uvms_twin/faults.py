@@ -13,24 +13,45 @@ that is already on replaces it (its counters restart).
                               inverted (the low byte XOR 0xFF); in a Fast Sync Read reply
                               that servo's block CRC (the packet CRC for the last block).
   delay=US[,id=ID]            every status packet (of servo ID only, with id=) goes out US
-                              microseconds later than it would (on top of Return Delay Time).
-  imu_stop                    the IMU stops sending MTData2 (it still answers messages).
+                              microseconds later than it would (on top of Return Delay Time),
+                              each counted from its own request; replies keep their order.
+  imu_stop[=T]                the IMU stops sending MTData2 (it still answers messages);
+                              imu_stop=T is imu_stop,after=T.
   hw_error=ID[,bits=B]        servo ID raises Hardware Error Status bits B (default 0x20,
                               overload): the alert bit 0x80 is set in the error byte of its
                               every status packet, and Torque Enable is cleared if Shutdown
                               (63) has one of the bits (default 0x34 has overload). A Reboot
-                              instruction to that servo clears the error and turns the switch
-                              off; turning it off by hand clears the error too.
+                              instruction to that servo (or its reboot fault) clears the error
+                              and turns the switch off; turning it off by hand clears the error
+                              too.
   latency_timer[=V][,port=servo|imu|both]
                               the fake sysfs latency_timer of the port reads V (default 16)
                               instead of 1 (needs --sysfs-root).
+  reboot=ID[,down_ms=MS]      once: servo ID browns out: its RAM area returns to its initial
+                              values (torque off, Bus Watchdog 0, Goal Position = present,
+                              Indirect Addresses reset, hardware error cleared), it is silent
+                              for MS wall-clock milliseconds (default 50), then answers again
+                              with the alert bit clear and Realtime Tick from 0.
+  torque_loss=ID              once: servo ID's Torque Enable drops to 0, with no hardware error
+                              and no alert bit; the joint is held where it is then.
+  imu_gap=N                   the next N samples are not sent; their PacketCounter values are
+                              used up (the counter jumps by N + 1).
+  imu_repeat[=N]              the next N packets (default 1) are each sent twice, the same bytes
+                              (same PacketCounter and SampleTimeFine).
+  imu_stall=MS                once: from the next sample on the stream is held for MS
+                              wall-clock milliseconds, then the held packets are sent in one
+                              burst, each with its own PacketCounter and SampleTimeFine.
+  imu_filter_invalid[=T]      the filter-valid bit (1) of StatusWord (0xE020) is clear
+                              (=T: from plant time T).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Dict, Optional, Tuple
 
-NAMES = ("drop", "corrupt_crc", "delay", "imu_stop", "hw_error", "latency_timer")
+NAMES = ("drop", "corrupt_crc", "delay", "imu_stop", "hw_error", "latency_timer", "reboot",
+         "torque_loss", "imu_gap", "imu_repeat", "imu_stall", "imu_filter_invalid")
+REBOOT_DOWN_MS = 50
 
 
 class FaultError(ValueError):
@@ -64,11 +85,14 @@ class Fault:
     after: float = 0.0
     id: Optional[int] = None        # None: every servo
     every: int = 1
-    value: int = 0                  # delay [us], hw_error bits, latency_timer value
+    # delay [us], hw_error bits, latency_timer value, reboot down time [ms], imu_gap and
+    # imu_repeat packets, imu_stall [ms]
+    value: int = 0
     port: str = "servo"
     count: int = 0                  # replies that matched since the switch acts
-    hits: int = 0                   # replies the fault acted on
-    consumed: bool = False          # hw_error: cleared by Reboot
+    hits: int = 0                   # replies (packets, servos) the fault acted on
+    consumed: bool = False          # hw_error: cleared by Reboot; imu_stall: over
+    until: Optional[float] = None   # imu_stall: the wall time its held packets leave
 
     def active(self, t: float) -> bool:
         return not self.consumed and t >= self.after
@@ -87,6 +111,14 @@ class Fault:
             d.update(id=self.id, bits=self.value, consumed=self.consumed)
         elif self.name == "latency_timer":
             d.update(value=self.value, port=self.port)
+        elif self.name == "reboot":
+            d.update(id=self.id, down_ms=self.value)
+        elif self.name == "torque_loss":
+            d.update(id=self.id)
+        elif self.name in ("imu_gap", "imu_repeat"):
+            d.update(packets=self.value)
+        elif self.name == "imu_stall":
+            d.update(ms=self.value, consumed=self.consumed, until=self.until)
         return d
 
 
@@ -129,9 +161,32 @@ def parse(spec: str) -> Fault:
         if f.value < 0:
             raise FaultError("delay must be >= 0 us")
         f.id = _ids(opts["id"]) if "id" in opts else None
-    elif name == "imu_stop":
+    elif name in ("imu_stop", "imu_filter_invalid"):
         if positional is not None:  # imu_stop=T is imu_stop,after=T
             f.after = _float(positional)
+    elif name in ("reboot", "torque_loss"):
+        allowed |= {"id"} | ({"down_ms"} if name == "reboot" else set())
+        sel = positional if positional is not None else opts.get("id")
+        if sel is None or sel in ("all", "*"):
+            raise FaultError(f"{name} needs one servo id, e.g. {name}=2")
+        f.id = _int(sel)
+        if name == "reboot":
+            f.value = _int(opts.get("down_ms", str(REBOOT_DOWN_MS)))
+            if f.value < 0:
+                raise FaultError("reboot down_ms must be >= 0")
+    elif name in ("imu_gap", "imu_repeat"):
+        v = positional if positional is not None else ("1" if name == "imu_repeat" else None)
+        if v is None:
+            raise FaultError("imu_gap needs the number of samples to skip, e.g. imu_gap=3")
+        f.value = _int(v)
+        if f.value < 1:
+            raise FaultError(f"{name} must be >= 1 packet")
+    elif name == "imu_stall":
+        if positional is None:
+            raise FaultError("imu_stall needs milliseconds, e.g. imu_stall=50")
+        f.value = _int(positional)
+        if f.value < 1:
+            raise FaultError("imu_stall must be >= 1 ms")
     elif name == "hw_error":
         allowed |= {"bits", "id"}
         sel = positional if positional is not None else opts.get("id")
@@ -159,7 +214,14 @@ class Faults:
     active: Dict[str, Fault] = field(default_factory=dict)
 
     def set(self, spec: str) -> Fault:
-        f = parse(spec)
+        return self.put(parse(spec))
+
+    @staticmethod
+    def parse(spec: str) -> Fault:
+        return parse(spec)
+
+    def put(self, f: Fault) -> Fault:
+        """Switches `f` on, replacing a switch of the same name."""
         self.active[f.name] = f
         return f
 

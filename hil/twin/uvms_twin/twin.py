@@ -28,7 +28,8 @@ from typing import Callable, Deque, Dict, List, Optional, Sequence, Tuple
 from . import dxl, xbus
 from .faults import FaultError, Faults
 from .plant import JOINTS, Plant
-from .servo import BAUD_CODES, GOAL_POSITION, TORQUE_CONSTANT_NM_PER_A, JointMap, Servo
+from .servo import (BAUD_CODES, GOAL_POSITION, TICK_PLANT, TICK_WALL, TORQUE_CONSTANT_NM_PER_A,
+                    JointMap, Servo)
 
 LOCKSTEP, REALTIME = "lockstep", "realtime"
 # The plant outputs taken as the joint torques [N m] for Present Current when the plant FMU has
@@ -45,6 +46,7 @@ class Config:
     zero_ticks: Sequence[int] = (2048,)
     directions: Sequence[int] = (1,)
     model: int = 1020
+    models: Dict[int, int] = field(default_factory=dict)        # servo id -> Model Number
     firmware: int = 46
     baud: int = 1_000_000
     return_delay: int = 250
@@ -64,6 +66,10 @@ class Config:
     # None: DEFAULT_TORQUE_OUTPUT if the plant has it, else Present Current reads 0
     torque_output: Optional[str] = None
     torque_constant: float = TORQUE_CONSTANT_NM_PER_A   # N m / A
+    # Realtime Tick: "wall" (milliseconds since the twin started) or "plant" (plant time in ms)
+    tick: str = TICK_WALL
+    tick_offsets: Dict[int, int] = field(default_factory=dict)  # servo id -> ms added
+    present_turns: Dict[int, int] = field(default_factory=dict)  # servo id -> turns at start
 
 
 class TwinError(RuntimeError):
@@ -176,6 +182,12 @@ for _kind in (xbus.RATE_OF_TURN, xbus.ACCELERATION):
         SUPPORTED_XDIS.add(_kind | _fmt)
 
 
+# StatusWord (0xE020) bits (MTi User Manual MT0605P, "Status byte"): bit 0 self test passed,
+# bit 1 filter valid (the orientation output is reliable)
+STATUS_SELF_TEST = 0x1
+STATUS_FILTER_VALID = 0x2
+
+
 class Imu:
     """An MTi in measurement or config state, its output configuration and its packet
     counter."""
@@ -191,6 +203,7 @@ class Imu:
             (xbus.SAMPLE_TIME_FINE, xbus.FREQ_EVERY_PACKET),
             (xbus.EULER_ANGLES, f),
             (xbus.RATE_OF_TURN, f),
+            (xbus.STATUS_WORD, xbus.FREQ_EVERY_PACKET),
         ]
         self.config = list(self.power_on_config)
         self.measuring = True
@@ -200,6 +213,10 @@ class Imu:
         self.packets = 0
         self.lost = 0          # packets not delivered (port closed or not read)
         self.suppressed = 0    # packets not sent because of imu_stop
+        self.skipped = 0       # samples skipped by imu_gap (their counter values unused)
+        self.repeated = 0      # packets sent twice by imu_repeat
+        self.held = 0          # packets held back by imu_stall (then sent in a burst)
+        self.status_word = STATUS_SELF_TEST | STATUS_FILTER_VALID  # of the latest packet
         self.last_index: Dict[int, int] = {}
         self.h_ns = int(round(step * 1e9))
         self.reset_grid(0)
@@ -238,9 +255,18 @@ class Imu:
                 any_due = True
         return out if any_due else []
 
-    def packet(self, xdis: Sequence[int], t: float, pitch: float, pitch_rate: float) -> bytes:
+    def skip(self) -> None:
+        """A sample that is not sent: its PacketCounter value is used up."""
+        self.counter = (self.counter + 1) & 0xFFFF
+        self.skipped += 1
+
+    def packet(self, xdis: Sequence[int], t: float, pitch: float, pitch_rate: float,
+               filter_valid: bool = True) -> bytes:
+        """The next MTData2 packet: PacketCounter + 1, SampleTimeFine of plant time t, the
+        StatusWord with its filter-valid bit as `filter_valid` says."""
         items = []
         self.counter = (self.counter + 1) & 0xFFFF
+        self.status_word = STATUS_SELF_TEST | (STATUS_FILTER_VALID if filter_valid else 0)
         for xdi in xdis:
             kind, coord, fmt = xdi & xbus.TYPE_MASK, xdi & xbus.COORD_MASK, xdi & xbus.FORMAT_MASK
             if xdi == xbus.PACKET_COUNTER:
@@ -248,7 +274,7 @@ class Imu:
             elif xdi == xbus.SAMPLE_TIME_FINE:
                 data = struct.pack(">I", int(round(t * 10_000)) & 0xFFFFFFFF)
             elif xdi == xbus.STATUS_WORD:
-                data = struct.pack(">I", 0x3)  # self test and filter valid
+                data = struct.pack(">I", self.status_word)
             elif kind == xbus.EULER_ANGLES:
                 data = xbus.pack_floats(xbus.euler_deg(xbus.sensor_rotation(pitch, coord)), fmt)
             elif kind == xbus.QUATERNION:
@@ -301,7 +327,9 @@ class Imu:
         return {"state": "measurement" if self.measuring else "config",
                 "config": [[f"0x{x:04x}", f] for x, f in self.config],
                 "rate_hz": self.rate, "packet_counter": self.counter, "packets": self.packets,
-                "lost": self.lost, "suppressed": self.suppressed}
+                "lost": self.lost, "suppressed": self.suppressed, "skipped": self.skipped,
+                "repeated": self.repeated, "held": self.held,
+                "status_word": self.status_word}
 
 
 # --- the twin -------------------------------------------------------------------------------
@@ -327,6 +355,18 @@ class Twin:
             raise TwinError(f"--torque-constant {cfg.torque_constant} must be positive (N m/A)")
         if cfg.torque_output is not None and "{i}" not in cfg.torque_output:
             raise TwinError(f"--torque-output '{cfg.torque_output}' needs {{i}} for the joint")
+        if cfg.tick not in (TICK_WALL, TICK_PLANT):
+            raise TwinError(f"--tick must be {TICK_WALL} or {TICK_PLANT}")
+        for flag, per_id in (("--model", cfg.models), ("--tick-offset", cfg.tick_offsets),
+                             ("--present-turns", cfg.present_turns)):
+            for i in per_id:
+                if i not in cfg.ids:
+                    raise TwinError(f"{flag} {i}=...: servo {i} is not one of --ids "
+                                    f"{' '.join(map(str, cfg.ids))}")
+        for m in [cfg.model, *cfg.models.values()]:
+            if not 0 <= m <= 0xFFFF:
+                raise TwinError(f"Model Number {m} is not 0..65535")
+        self.t0_wall = time.monotonic()  # the servos' power-up: Realtime Tick 0
         self.plant = Plant(cfg.plant, cfg.step, cfg.plant_params)
         self.servos: List[Servo] = []
         try:
@@ -343,8 +383,12 @@ class Twin:
                 direction = _per(cfg.directions, j, "--direction", len(cfg.ids))
                 if direction not in (1, -1):
                     raise TwinError("--direction values must be 1 or -1")
-                s = Servo(dxl_id, j, JointMap(zero, direction), cfg.model, cfg.firmware,
-                          BAUD_CODES[cfg.baud], cfg.return_delay, cfg.torque_constant)
+                s = Servo(dxl_id, j, JointMap(zero, direction),
+                          cfg.models.get(dxl_id, cfg.model), cfg.firmware,
+                          BAUD_CODES[cfg.baud], cfg.return_delay, cfg.torque_constant,
+                          tick=cfg.tick, tick_offset_ms=cfg.tick_offsets.get(dxl_id, 0),
+                          present_turns=cfg.present_turns.get(dxl_id, 0),
+                          power_up=self.t0_wall)
                 s.update(*self.plant.joint(j), self.plant.t, self.joint_torque(j))
                 s.power_up_goal()
                 self.servos.append(s)
@@ -358,11 +402,13 @@ class Twin:
         self.cmd_queue: Deque[List[Optional[float]]] = deque()
         self.counters = {k: 0 for k in ("instructions", "crc_errors", "status_packets",
                                         "dropped", "corrupted", "delayed", "sync_writes",
-                                        "imu_messages")}
+                                        "imu_messages", "watchdog_trips")}
         self.servo_port = self.imu_port = None
         self._heap: List = []
         self._seq = itertools.count()
-        self._servo_busy_until = 0.0
+        self._servo_chain_until = 0.0   # end of the last reply chain (Return Delay Times)
+        self._servo_last_due = 0.0      # the latest time a status packet is scheduled for
+        self._imu_held: List[bytes] = []  # MTData2 packets held by imu_stall
         self._stop = False
         self._sel = None
         self._listener = None
@@ -470,9 +516,13 @@ class Twin:
                 timeout = min(timeout, idle_due - now)
             if self.servo_port.out or self.imu_port.out:
                 timeout = min(timeout, 0.0005)
+            watchdog = self._next_watchdog()
+            if watchdog is not None:
+                timeout = min(timeout, watchdog - now)
             for key, _ in self._sel.select(max(timeout, 0.0)):
                 self._on_ready(key)
             now = time.monotonic()
+            self._check_watchdogs(now)
             self._run_timers(now)
             if self.cfg.mode == REALTIME:
                 self._realtime_steps(now)
@@ -535,6 +585,16 @@ class Twin:
             except OSError:
                 pass
 
+    def _next_watchdog(self) -> Optional[float]:
+        """The earliest wall time at which a servo's Bus Watchdog trips."""
+        due = [d for d in (s.watchdog_deadline() for s in self.servos) if d is not None]
+        return min(due) if due else None
+
+    def _check_watchdogs(self, now: float) -> None:
+        for s in self.servos:
+            if s.check_watchdog(now):
+                self.counters["watchdog_trips"] += 1
+
     def _schedule(self, due: float, fn: Callable[[], None]) -> None:
         heapq.heappush(self._heap, (due, next(self._seq), fn))
 
@@ -548,6 +608,7 @@ class Twin:
     def step_plant(self) -> None:
         current = [None] * JOINTS
         for s in self.servos:
+            s.advance(self.plant.h)
             current[s.joint] = s.command()
         if self.cfg.command_delay:
             self.cmd_queue.append(current)
@@ -605,7 +666,10 @@ class Twin:
             self._send_imu_packet(xdis)
 
     def _send_imu_packet(self, xdis: Sequence[int]) -> None:
-        self._last_imu_wall = time.monotonic()
+        """The sample due now, through the IMU faults: imu_stop (not sent), imu_gap (skipped,
+        its counter value used up), imu_filter_invalid (filter-valid bit clear), imu_repeat
+        (sent twice), imu_stall (held, then sent in a burst)."""
+        now = self._last_imu_wall = time.monotonic()
         t = self.plant.t
         if self.faults.imu_stopped(t):
             self.imu.suppressed += 1
@@ -613,13 +677,50 @@ class Twin:
             if f is not None:
                 f.hits += 1
             return
+        f = self.faults.get("imu_gap")
+        if f is not None and f.active(t) and f.hits < f.value:
+            self.imu.skip()
+            f.hits += 1
+            return
         out = self.plant.outputs
-        pkt = self.imu.packet(xdis, t, out["pitch"], out["pitch_rate"])
+        invalid = self.faults.get("imu_filter_invalid")
+        valid = not (invalid is not None and invalid.active(t))
+        if not valid:
+            invalid.hits += 1
+        pkt = self.imu.packet(xdis, t, out["pitch"], out["pitch_rate"], filter_valid=valid)
+        copies = 1
+        f = self.faults.get("imu_repeat")
+        if f is not None and f.active(t) and f.hits < f.value:
+            f.hits += 1
+            self.imu.repeated += 1
+            copies = 2
+        f = self.faults.get("imu_stall")
+        if f is not None and f.active(t) and not f.consumed:
+            if f.until is None:  # the stall starts with this sample
+                f.until = now + f.value * 1e-3
+                self._schedule(f.until, lambda f=f: self._imu_stall_end(f))
+            self._imu_held += [pkt] * copies
+            self.imu.held += copies
+            f.hits += copies
+            return
+        for _ in range(copies):
+            self._imu_write(pkt)
+
+    def _imu_write(self, pkt: bytes) -> None:
         if self.imu_port.write(pkt, droppable=True):
             if self.cfg.log_imu:
                 self._log_event("imu", "tx", pkt)
         else:
             self.imu.lost += 1
+
+    def _imu_stall_end(self, f=None) -> None:
+        """The end of an imu_stall: the held packets leave in one burst, each as it was built
+        (its own PacketCounter and SampleTimeFine)."""
+        if f is not None:
+            f.consumed = True
+        held, self._imu_held = self._imu_held, []
+        for pkt in held:
+            self._imu_write(pkt)
 
     def _on_imu_frame(self, fr: xbus.Frame) -> None:
         self.counters["imu_messages"] += 1
@@ -631,10 +732,23 @@ class Twin:
     # the servo bus ----------------------------------------------------------------------
 
     def servo(self, dxl_id: int) -> Optional[Servo]:
+        """The servo answering to `dxl_id` on the bus (not one silent after a brown-out)."""
+        now = time.monotonic()
+        for s in self.servos:
+            if s.id == dxl_id and s.online(now):
+                return s
+        return None
+
+    def servo_by_id(self, dxl_id: int) -> Optional[Servo]:
+        """The servo with ID `dxl_id`, online or not."""
         for s in self.servos:
             if s.id == dxl_id:
                 return s
         return None
+
+    def _online(self) -> List[Servo]:
+        now = time.monotonic()
+        return [s for s in self.servos if s.online(now)]
 
     def _on_servo_packet(self, pkt: dxl.Packet) -> None:
         now = time.monotonic()
@@ -643,6 +757,13 @@ class Twin:
         self._apply_timed_faults()
         if pkt.is_status:
             return  # another device's reply (or our own echo): not for us
+        # the servos see every packet on the bus: a Bus Watchdog that has run out trips before
+        # this packet is taken, a valid one feeds every watchdog; Realtime Tick is latched now
+        self._check_watchdogs(now)
+        for s in self.servos:
+            if pkt.crc_ok:
+                s.feed_watchdog(now)
+            s.sample_tick(now)
         if not pkt.crc_ok:
             self.counters["crc_errors"] += 1
             s = self.servo(pkt.id)
@@ -689,7 +810,7 @@ class Twin:
         elif inst == dxl.REBOOT:
             if srl == 2:
                 self._reply([(s, 0, b"")], now)
-            s.reboot()
+            s.reboot(now)
             f = self.faults.get("hw_error")
             if f is not None and f.id == s.id:
                 f.consumed = True
@@ -712,7 +833,7 @@ class Twin:
         if inst == dxl.PING:
             if not p:
                 self._reply([(s, 0, dxl.u16(s.get(0, 2)) + bytes((s.get(6, 1),)))
-                             for s in sorted(self.servos, key=lambda s: s.id)], now)
+                             for s in sorted(self._online(), key=lambda s: s.id)], now)
         elif inst in (dxl.SYNC_READ, dxl.FAST_SYNC_READ):
             if len(p) < 5:
                 return
@@ -764,21 +885,21 @@ class Twin:
                     s.apply_pending_id()
                 at += 5 + n
         elif inst == dxl.ACTION:
-            for s in self.servos:
+            for s in self._online():
                 self._action(s)
         elif inst == dxl.REBOOT:
-            for s in self.servos:
-                s.reboot()
+            for s in self._online():
+                s.reboot(now)
 
     def _reply(self, replies: Sequence[Tuple[Servo, int, bytes]], now: float) -> None:
         """Schedules status packets, one after the other, each after its servo's Return
         Delay Time (and a `delay` fault), through the drop / corrupt_crc faults."""
         t = self.plant.t
-        at = max(now, self._servo_busy_until)
+        at = max(now, self._servo_chain_until)
         for s, err, data in replies:
             drop, corrupt, delay_us = self.faults.reply_fate(s.id, t)
             pkt = dxl.status(s.id, s.error_byte(err), data)
-            at += (s.return_delay_us + delay_us) * 1e-6
+            at += s.return_delay_us * 1e-6
             if delay_us:
                 self.counters["delayed"] += 1
             if drop:
@@ -788,10 +909,19 @@ class Twin:
             if corrupt:
                 pkt = pkt[:-2] + bytes((pkt[-2] ^ 0xFF, pkt[-1]))
                 self.counters["corrupted"] += 1
+            due = self._due(at, delay_us)
             self.counters["status_packets"] += 1
-            self._log_event("servo", "tx", pkt, due=at - now)
-            self._schedule(at, lambda b=pkt: self.servo_port.write(b))
-        self._servo_busy_until = at
+            self._log_event("servo", "tx", pkt, due=due - now)
+            self._schedule(due, lambda b=pkt: self.servo_port.write(b))
+        self._servo_chain_until = at
+
+    def _due(self, at: float, delay_us: int) -> float:
+        """When a status packet that would leave at `at` leaves with an extra delay of delay_us:
+        never before one scheduled earlier (replies keep their order, each delayed from its own
+        request, however many are outstanding)."""
+        due = max(at + delay_us * 1e-6, self._servo_last_due)
+        self._servo_last_due = due
+        return due
 
     def _fast_sync_reply(self, ids: Sequence[int], addr: int, length: int, now: float) -> None:
         """The combined reply: each servo adds its block after its Return Delay Time; a
@@ -800,7 +930,7 @@ class Twin:
         t = self.plant.t
         prefix = dxl.fast_sync_prefix(len(ids), length)
         crc = dxl.crc16(prefix)
-        at = max(now, self._servo_busy_until)
+        at = max(now, self._servo_chain_until)
         sent = bytearray()
         chunks = []
         complete = True
@@ -827,10 +957,10 @@ class Twin:
                 self.counters["corrupted"] += 1
             chunk = (prefix if not chunks else b"") + body + bytes((c & 0xFF, c >> 8))
             crc = dxl.crc16(chunk[-2:], crc)
-            at += (s.return_delay_us + delay_us) * 1e-6
-            chunks.append((at, chunk))
+            at += s.return_delay_us * 1e-6
+            chunks.append((self._due(at, delay_us), chunk))
             sent += chunk
-        self._servo_busy_until = at
+        self._servo_chain_until = at
         if not chunks:
             self._log_event("servo", "drop", prefix)
             return
@@ -846,10 +976,26 @@ class Twin:
         t = self.plant.t
         f = self.faults.get("hw_error")
         if f is not None and f.active(t) and not f.hits:
-            s = self.servo(f.id)
+            s = self.servo_by_id(f.id)
             if s is not None:
                 s.raise_hw_error(f.value)
                 f.hits = 1
+        f = self.faults.get("torque_loss")
+        if f is not None and f.active(t) and not f.hits:
+            s = self.servo_by_id(f.id)
+            if s is not None:
+                s.lose_torque()
+                f.hits = 1
+        f = self.faults.get("reboot")
+        if f is not None and f.active(t) and not f.hits:
+            s = self.servo_by_id(f.id)
+            if s is not None:
+                s.brown_out(time.monotonic(), f.value * 1e-3)
+                f.hits = 1
+                hw = self.faults.get("hw_error")
+                if hw is not None and hw.id == s.id:  # the reboot cleared it
+                    hw.consumed = True
+                    self.faults.clear("hw_error")
         if self._sysfs_paths:
             self._update_latency_files()
 
@@ -867,7 +1013,10 @@ class Twin:
                 self._latency_written[port] = v
 
     def set_fault(self, spec: str) -> Dict:
-        f = self.faults.set(spec)
+        f = self.faults.parse(spec)
+        if f.name == "imu_stall":
+            self._imu_stall_end()  # a replaced stall: what it held leaves now
+        self.faults.put(f)
         if f.name == "hw_error":
             for s in self.servos:  # a replaced hw_error switch: start from a clean servo
                 if s.hw_error_latched and s.id != f.id:
@@ -883,9 +1032,11 @@ class Twin:
         for n in names:
             f = self.faults.clear(n)
             if f is not None and f.name == "hw_error":
-                s = self.servo(f.id)
+                s = self.servo_by_id(f.id)
                 if s is not None:
                     s.clear_hw_error()
+            if f is not None and f.name == "imu_stall":
+                self._imu_stall_end(f)
         self._apply_timed_faults()
 
     # control channel --------------------------------------------------------------------
@@ -956,11 +1107,13 @@ class Twin:
         return {"ok": False, "error": f"unknown command '{cmd}'"}
 
     def status(self) -> Dict:
+        now = time.monotonic()
         return {
             "mode": self.cfg.mode, "t": self.plant.t, "k": self.plant.k, "step": self.plant.h,
+            "monotonic": now, "started": self.t0_wall, "tick": self.cfg.tick,
             "outputs": dict(self.plant.outputs),
             "commands": list(self.plant.commands),
-            "servos": [s.summary() for s in self.servos],
+            "servos": [s.summary(now) for s in self.servos],
             "torque_output": self.torque_output, "torque_constant": self.cfg.torque_constant,
             "imu": self.imu.summary(),
             "faults": self.faults.describe(),
