@@ -459,8 +459,8 @@ fn run(
     let bus = devices.bus().stats();
     println!("{}", summary.report());
     println!(
-        "servo bus: {} Sync Reads, {} Sync Writes, {} replies missed, {} CRC errors, {} late bytes",
-        bus.sync_reads, bus.sync_writes, bus.missed, bus.crc_errors, bus.late_bytes
+        "servo bus: {} Sync Reads, {} Sync Writes, {} replies missed ({} stale replies refused), {} CRC errors, {} late bytes",
+        bus.sync_reads, bus.sync_writes, bus.missed, bus.stale, bus.crc_errors, bus.late_bytes
     );
     if let Some(imu) = devices.imu() {
         let s = imu.stats();
