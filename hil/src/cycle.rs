@@ -31,7 +31,8 @@ use std::time::{Duration, Instant};
 
 use crate::config::{Config, OnFault, ParamValue};
 use crate::cycle_log::{self, CycleLog};
-use crate::fmu_host::{Causality, Fmu, Instance, ValueReference, VariableType};
+use crate::fmu_host::log_ring::Drain;
+use crate::fmu_host::{Causality, Fmu, Instance, RingSink, ValueReference, VariableType};
 use crate::io_meter::{self, monotonic_ns};
 use crate::safety::emergency;
 use crate::safety::guardian::{Phase, SharedState};
@@ -119,6 +120,7 @@ pub struct ControllerIo {
     extra_names: Vec<String>,
     ints: Vec<i32>,
     int_vr: Vec<ValueReference>,
+    log_drain: Option<Drain>,
 }
 
 fn lookup(
@@ -228,9 +230,13 @@ impl ControllerIo {
             outputs_vr.push(*vr);
         }
         let int_vr: Vec<_> = extra_int.iter().map(|&(_, vr)| vr).collect();
+        // its log lines through a ring, printed by a thread of its own: an FMU that logs in its
+        // step costs the loop no allocation, lock or terminal write
+        let sink = RingSink::new();
         let instance = fmu
-            .instantiate(&config.controller.instance, false)
+            .instantiate_with_sink(&config.controller.instance, false, Arc::new(sink.clone()))
             .map_err(|e| Fault::new(W, e.to_string()))?;
+        let log_drain = Some(sink.spawn_drain());
         Ok(ControllerIo {
             instance,
             n,
@@ -245,7 +251,14 @@ impl ControllerIo {
             int_vr,
             extra_real,
             extra_int,
+            log_drain,
         })
+    }
+
+    /// The FMU's log lines so far and those dropped because the ring was full, once the run is
+    /// over (the rest printed).
+    pub fn finish_log(&mut self) -> (u64, u64) {
+        self.log_drain.take().map_or((0, 0), |d| d.finish())
     }
 
     /// The names of the extra logged outputs.
@@ -493,6 +506,8 @@ pub struct Summary {
     pub stop_error: Option<Fault>,
     /// What the stop did, in words.
     pub stop_did: String,
+    /// The controller FMU's log lines: printed, and dropped because the ring was full.
+    pub fmu_log: (u64, u64),
     /// Wake-up jitter (time after the deadline).
     pub jitter: Histogram,
     /// Read, step and write durations.
@@ -626,6 +641,13 @@ impl Summary {
                 .map(|(n, v)| format!("{n} {v}"))
                 .collect();
             let _ = writeln!(out, "devices at the end: {}", list.join(", "));
+        }
+        if self.fmu_log != (0, 0) {
+            let _ = writeln!(
+                out,
+                "fmu log: {} lines, {} dropped (the ring was full)",
+                self.fmu_log.0, self.fmu_log.1
+            );
         }
         match &self.log_error {
             None => {
@@ -869,6 +891,7 @@ pub fn run<D: Devices>(
         worst_tracking: 0.0,
         stop_error: None,
         stop_did: String::new(),
+        fmu_log: (0, 0),
         jitter: Histogram::new(),
         read: Histogram::new(),
         step: Histogram::new(),
@@ -1089,6 +1112,7 @@ pub fn run<D: Devices>(
     summary.stop_error = devices.stop(plan).err();
     emergency::disarm();
     controller.terminate();
+    summary.fmu_log = controller.finish_log();
     spec.live.done.store(true, Ordering::Relaxed);
     let usage1 = thread_usage();
     summary.user_sys = (usage1.0 - usage0.0, usage1.1 - usage0.1);

@@ -14,6 +14,9 @@
 //! - [`devices`]: the testbed's devices behind the `Servos` and `AttitudeSensor` traits: serial
 //!   ports, latency timers, the Dynamixel servo bus,
 //!   the Xsens IMU.
+#![deny(unsafe_op_in_unsafe_fn)]
+#![deny(clippy::undocumented_unsafe_blocks)]
+
 pub mod config;
 pub mod cycle;
 pub mod cycle_log;

@@ -3,6 +3,9 @@
 //! FMU in this process; `check` validates a configuration (and, with `--ping`, the devices)
 //! without moving anything.
 
+#![deny(unsafe_op_in_unsafe_fn)]
+#![deny(clippy::undocumented_unsafe_blocks)]
+
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;

@@ -12,7 +12,8 @@ use std::collections::BTreeMap;
 
 use crate::config::{ParamValue, PlantSignals};
 use crate::cycle::{set_parameter, Command, Devices, Fault, Reading, StopPlan, MAX_JOINTS};
-use crate::fmu_host::{Causality, Fmu, Instance, ValueReference, VariableType};
+use crate::fmu_host::log_ring::Drain;
+use crate::fmu_host::{Causality, Fmu, Instance, RingSink, ValueReference, VariableType};
 
 const W: &str = "sil plant";
 
@@ -32,6 +33,8 @@ pub struct SilPlant {
     extra_names: Vec<String>,
     extra_vr: Vec<ValueReference>,
     pending: Command,
+    /// The plant FMU's log lines, through a ring as the controller's.
+    _log: Drain,
 }
 
 fn output_vr(fmu: &Fmu, name: &str, causality: Causality) -> Result<ValueReference, Fault> {
@@ -76,8 +79,9 @@ impl SilPlant {
             .iter()
             .map(|name| output_vr(&fmu, name, Causality::Output))
             .collect::<Result<Vec<_>, _>>()?;
+        let sink = RingSink::new();
         let instance = fmu
-            .instantiate("plant", false)
+            .instantiate_with_sink("plant", false, std::sync::Arc::new(sink.clone()))
             .map_err(|e| Fault::new(W, e.to_string()))?;
         Ok(SilPlant {
             n,
@@ -94,6 +98,7 @@ impl SilPlant {
             pending: Command::default(),
             instance,
             fmu,
+            _log: sink.spawn_drain(),
         })
     }
 

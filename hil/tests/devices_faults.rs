@@ -330,6 +330,119 @@ fn fast_sync_read_on_old_firmware_is_refused() {
 }
 
 #[test]
+fn firmware_without_bus_watchdog_is_refused() {
+    let rig = Rig::new();
+    rig.bus.state.lock().unwrap().servo(2).table[6] = 37;
+    let config = rig.config(&Setup::default());
+    let f = Testbed::open(&config, capture().0)
+        .unwrap()
+        .start()
+        .unwrap_err()
+        .to_string();
+    assert!(
+        f.starts_with("servo 2 (id 2): firmware v37 has no Bus Watchdog (98; v38+)"),
+        "{f}"
+    );
+    let log = rig.bus.log_after(SETTLE);
+    assert!(!log
+        .iter()
+        .any(|e| matches!(e, Event::Write { .. } | Event::SyncWrite { .. })));
+}
+
+#[test]
+fn a_model_outside_servos_models_is_refused() {
+    let rig = Rig::new();
+    rig.bus.state.lock().unwrap().servo(1).table[0..2].copy_from_slice(&350u16.to_le_bytes());
+    let config = rig.config(&Setup::default());
+    let f = Testbed::open(&config, capture().0)
+        .unwrap()
+        .start()
+        .unwrap_err()
+        .to_string();
+    assert!(
+        f.starts_with("servo 1 (id 1): Model Number 350 is not one the runner drives"),
+        "{f}"
+    );
+    // listed, it is driven
+    let rig = Rig::new();
+    rig.bus.state.lock().unwrap().servo(1).table[0..2].copy_from_slice(&1190u16.to_le_bytes());
+    let mut config = rig.config(&Setup::default());
+    config.servos.as_mut().unwrap().models.push(1190);
+    Testbed::open(&config, capture().0)
+        .unwrap()
+        .start()
+        .expect("an X330 when servos.models lists it");
+}
+
+#[test]
+fn multi_turn_modes_are_refused() {
+    for mode in [4u8, 5] {
+        let rig = Rig::new();
+        rig.bus.state.lock().unwrap().servo(3).table[11] = mode;
+        let config = rig.config(&Setup::default());
+        let f = Testbed::open(&config, capture().0)
+            .unwrap()
+            .start()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            f.starts_with(&format!(
+                "servo 3 (id 3): Operating Mode is {mode} (multi-turn)"
+            )),
+            "{f}"
+        );
+    }
+}
+
+#[test]
+fn a_tripped_bus_watchdog_is_cleared_and_the_watchdog_armed_after_torque_enable() {
+    let rig = Rig::new();
+    rig.bus.state.lock().unwrap().servo(2).table[98] = 0xFF;
+    let config = rig.config(&Setup::default());
+    let (report, lines) = capture();
+    let mut tb = Testbed::open(&config, report).unwrap();
+    tb.start().expect("start");
+    assert_eq!(rig.bus.state.lock().unwrap().servo(2).table[98], 0);
+    let text = lines.lock().unwrap().join("\n");
+    assert!(text.contains("servo 2 (id 2): Bus Watchdog was -1 (expired in an earlier session: goals were read-only), cleared"), "{text}");
+    tb.enable(&command([0.0; 3])).expect("enable");
+    let log = rig.bus.log_after(SETTLE);
+    let on = log.iter().position(Event::is_torque_on).expect("torque on");
+    let armed = log
+        .iter()
+        .position(|e| matches!(e, Event::Write { addr: 98, data, .. } if data[..] == [5]))
+        .expect("Bus Watchdog = 5 (100 ms)");
+    assert!(on < armed, "armed after Torque Enable: {log:?}");
+    assert!(rig
+        .bus
+        .state
+        .lock()
+        .unwrap()
+        .servos
+        .iter()
+        .all(|s| s.table[98] == 5));
+    // a watchdog found expired in a cycle is a fault naming the servo
+    rig.bus.state.lock().unwrap().servo(3).table[98] = 0xFF;
+    let (_, f) = cycle_until_fault(&mut tb, 20);
+    assert!(
+        f.starts_with("servo 3 (id 3): its Bus Watchdog expired"),
+        "{f}"
+    );
+}
+
+#[test]
+fn torque_found_off_is_a_fault_naming_the_servo() {
+    let rig = Rig::new();
+    let config = rig.config(&Setup::default());
+    let mut tb = Testbed::open(&config, capture().0).unwrap();
+    tb.start().unwrap();
+    tb.enable(&command([0.0; 3])).unwrap();
+    rig.bus.state.lock().unwrap().servo(1).table[64] = 0;
+    let (_, f) = cycle_until_fault(&mut tb, 20);
+    assert!(f.starts_with("servo 1 (id 1): torque found off"), "{f}");
+}
+
+#[test]
 fn no_position_control_is_refused() {
     let rig = Rig::new();
     rig.bus.state.lock().unwrap().servo(1).table[11] = 1;

@@ -349,20 +349,20 @@ def test_a_bad_command_or_an_fmu_error_stops_the_run(hil_bin, hostile, plant_fmu
 # --- the servos misbehave -----------------------------------------------------------------------
 
 @pytest.mark.parametrize("read", ["sync", "fast_sync"])
-def test_replies_20_ms_late_are_refused_as_stale(hil_bin, controller_fmu, plant_fmu, params,
+def test_replies_22_ms_late_are_refused_as_stale(hil_bin, controller_fmu, plant_fmu, params,
                                                  tmp_path, read):
     twin = Twin(plant_fmu, tmp_path, params, realtime=False,
-                args=["--fault", "delay=20000,id=2,after=0.5"])
+                args=["--fault", "delay=22000,id=2,after=0.5"])
     try:
         cfg = write_config(tmp_path, safety={"hold_s": 0.2},
-                           servos={"max_missed": 5, "read": f'"{read}"'}, duration=3.0)
+                           servos={"max_missed": 10, "read": f'"{read}"'}, duration=3.0)
         code, out, err = run(hil_bin, cfg, twin, controller_fmu, tmp_path / "log.csv")
-        print(err)
+        print(out, err)
         assert code == 1, out + err
-        assert "servo 2 (id 2): 5 replies missed or stale in a row" in err, err
+        assert "servo 2 (id 2): 10 replies missed or stale in a row" in err, err
         if read == "sync":
-            # servo 2's own status packets, four cycles late, come into later cycles' windows:
-            # their Realtime Tick shows them stale
+            # servo 2's status packets (and those queued behind them), 4.4 periods late, come 2 ms
+            # into a later cycle's window: their Realtime Tick shows them stale
             assert "(the last one answered an earlier request" in err, err
             stale = int(re.search(r"(\d+) stale replies refused", out)[1])
             assert stale >= 1, out

@@ -79,10 +79,11 @@ def test_the_papers_rr_run_against_the_twin(hil_bin, controller_fmu, plant_fmu, 
 
 
 FAULTS = [
-    # (switch, exit code, what stdout/stderr must say)
+    # (switch, exit code, what stdout/stderr must say); a servo that answers nothing cannot
+    # confirm its torque off: the stop failed, exit 3
     ("drop=2,every=25", 0, "ending: finished"),
-    ("drop=2,after=0.5", 1, "servo 2 (id 2)"),
-    ("corrupt_crc=all,after=0.5", 1, "CRC"),
+    ("drop=2,after=0.5", 3, "servo 2 (id 2)"),
+    ("corrupt_crc=all,after=0.5", 3, "CRC"),
     ("hw_error=3,bits=0x20,after=0.5", 1, "servo 3 (id 3): hardware error"),
     ("imu_stop=0.5", 1, "imu "),
 ]
@@ -110,6 +111,10 @@ def test_a_fault_ends_as_documented(hil_bin, controller_fmu, plant_fmu, tmp_path
         # the fault came after 0.5 s of plant time: the log holds every cycle before it
         assert 0.45 <= log["t"][-1] < 2.0, log["t"][-1]
         assert "safe stop after a fault" in p.stderr, p.stderr
+    elif code == 3:
+        assert 0.45 <= log["t"][-1] < 2.0, log["t"][-1]
+        assert "the stop (held the last goals 1 s, then torque off) FAILED" in p.stderr, p.stderr
+        assert "check the arm; exit 3" in p.stderr, p.stderr
     else:
         assert log["bus_missed"][-1] > 0, "the switch dropped nothing"
         assert len(log["t"]) >= 390

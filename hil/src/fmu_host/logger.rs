@@ -13,6 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use super::error::Status;
+use super::log_ring::{LogRing, RawLine};
 
 /// One line an FMU logged, formatted.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -38,6 +39,11 @@ impl fmt::Display for LogRecord {
 /// logs on, possibly during any FMU call; it must not call back into the FMU.
 pub trait LogSink: Send + Sync {
     fn log(&self, record: &LogRecord);
+    /// The ring this sink drains, if it is one: the host then writes each line into it without
+    /// allocating, locking or waiting ([`super::log_ring`]), instead of calling `log`.
+    fn ring(&self) -> Option<&LogRing> {
+        None
+    }
 }
 
 impl<F: Fn(&LogRecord) + Send + Sync> LogSink for F {
@@ -139,9 +145,45 @@ pub(crate) struct LogEnv {
     sink: Arc<dyn LogSink>,
     /// The records since the start of the current FMU call (at most RECENT_CAPACITY, the newest).
     recent: Mutex<VecDeque<LogRecord>>,
+    /// The same for a ring sink, in fixed storage (no allocation in the FMU's call).
+    recent_raw: Mutex<RecentRaw>,
     /// Whether `recent` may hold records (set under its lock): a call that logged nothing
     /// before costs the next call one load instead of a lock, twice a cycle per FMU call.
     has_recent: AtomicBool,
+}
+
+/// The newest [`RECENT_CAPACITY`] lines of the current call, in a fixed ring.
+struct RecentRaw {
+    lines: Box<[RawLine]>,
+    start: usize,
+    len: usize,
+}
+
+impl RecentRaw {
+    fn push(&mut self, line: RawLine) {
+        let cap = self.lines.len();
+        let at = (self.start + self.len) % cap;
+        self.lines[at] = line;
+        if self.len == cap {
+            self.start = (self.start + 1) % cap;
+        } else {
+            self.len += 1;
+        }
+    }
+
+    fn clear(&mut self) {
+        self.start = 0;
+        self.len = 0;
+    }
+
+    fn take(&mut self, instance: &str) -> Vec<LogRecord> {
+        let cap = self.lines.len();
+        let out = (0..self.len)
+            .map(|k| self.lines[(self.start + k) % cap].record(instance))
+            .collect();
+        self.clear();
+        out
+    }
 }
 
 impl LogEnv {
@@ -152,6 +194,11 @@ impl LogEnv {
             instance: instance.to_owned(),
             sink,
             recent: Mutex::new(VecDeque::with_capacity(RECENT_CAPACITY)),
+            recent_raw: Mutex::new(RecentRaw {
+                lines: vec![RawLine::default(); RECENT_CAPACITY].into_boxed_slice(),
+                start: 0,
+                len: 0,
+            }),
             has_recent: AtomicBool::new(false),
         })
     }
@@ -168,16 +215,38 @@ impl LogEnv {
         }
         let mut recent = self.recent.lock().unwrap_or_else(PoisonError::into_inner);
         recent.clear();
+        // (the FMU logs on the calling thread: nobody else holds it now)
+        if let Ok(mut raw) = self.recent_raw.try_lock() {
+            raw.clear();
+        }
         self.has_recent.store(false, Ordering::Release);
     }
 
     /// The records of the current call, removed.
     pub(crate) fn take_recent(&self) -> Vec<LogRecord> {
-        self.recent
+        let mut out: Vec<LogRecord> = self
+            .recent
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .drain(..)
-            .collect()
+            .collect();
+        out.extend(
+            self.recent_raw
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .take(&self.instance),
+        );
+        out
+    }
+
+    /// A line into the ring sink and the fixed recent buffer: no allocation, no waiting (a
+    /// recent buffer held by another thread skips the line there; the ring has it).
+    fn record_raw(&self, ring: &LogRing, line: RawLine) {
+        ring.push(&line);
+        if let Ok(mut raw) = self.recent_raw.try_lock() {
+            raw.push(line);
+            self.has_recent.store(true, Ordering::Release);
+        }
     }
 
     fn record(&self, record: LogRecord) {
@@ -225,6 +294,30 @@ unsafe extern "C" fn on_fmu_log(
     let env = unsafe { &*(env as *const LogEnv) };
     // A panicking sink must not unwind into the FMU's C frames.
     let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        if let Some(ring) = env.sink.ring() {
+            let bytes = |p: *const c_char, fallback: &'static [u8]| -> &[u8] {
+                if p.is_null() {
+                    fallback
+                } else {
+                    // SAFETY: non-NULL, and the caller guarantees a NUL-terminated string
+                    // alive for the call; the slice does not outlive it.
+                    unsafe { CStr::from_ptr(p) }.to_bytes()
+                }
+            };
+            let instance = if instance_name.is_null() {
+                env.instance.as_bytes()
+            } else {
+                bytes(instance_name, b"")
+            };
+            let line = RawLine::new(
+                instance,
+                status,
+                bytes(category, b""),
+                bytes(message, b"(the FMU passed a NULL message)"),
+            );
+            env.record_raw(ring, line);
+            return;
+        }
         // SAFETY: the caller guarantees NULL or valid NUL-terminated strings for the call.
         let (instance, category, message) = unsafe {
             (

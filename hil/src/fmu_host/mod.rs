@@ -35,6 +35,7 @@
 mod error;
 mod ffi;
 mod instance;
+pub mod log_ring;
 mod logger;
 mod model_description;
 
@@ -46,6 +47,7 @@ use std::sync::Arc;
 
 pub use error::{Error, LogLines, Result, Status};
 pub use instance::{FmuState, Instance, InstanceState, StepOutcome};
+pub use log_ring::{LogRing, RingSink};
 pub use logger::{LogRecord, LogSink, MemorySink, StderrSink};
 pub use model_description::{
     Causality, CoSimulation, DefaultExperiment, Initial, ModelDescription, ScalarVariable,

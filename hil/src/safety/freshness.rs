@@ -9,15 +9,21 @@
 //! more than a tolerance, answers an earlier request and is refused.
 //!
 //! With `o = tick − t_send` \[ms\] (the tick modulo 32768, the send time on CLOCK_MONOTONIC), a
-//! reply to this cycle's request has `o` in `[C + transit − 1, C + transit]` (the tick counts
-//! whole milliseconds); a reply to the request `j` cycles earlier has `o` smaller by `j` periods.
-//! The reference is the upper envelope of the fresh replies' `o`, which decays by
-//! [`DRIFT_PER_S`] so that a servo clock running slower than the host's is followed; a reply is
-//! fresh when `o ≥ reference − tolerance`. A reply `j` periods old is refused when `j · h`
-//! exceeds the tolerance plus the spread of the transit: at 200 Hz every stale reply; at
-//! 1 kHz with the default 2.5 ms, replies three or more cycles old (`docs/hil.md` says so).
+//! reply to this cycle's request has `o = C + transit − frac`: the clocks' offset `C`, the time
+//! the request took to reach the servo and be handled, and the tick's rounding down to whole
+//! milliseconds. A reply to the request `j` cycles earlier was built `j` periods earlier, so its
+//! `o` is smaller by about `j · h`. The reference is the start-up's smallest `o` (the pairing is
+//! certain there), then follows the fresh replies' `o` at most [`DRIFT_PER_S`] up or down, so
+//! that it settles on their typical value and follows a servo clock running faster or slower
+//! than the host's, while one slow reply (a late `o`) or one early one moves it by almost
+//! nothing. A reply is fresh when `o ≥ reference − tolerance`: its data was sampled no earlier
+//! than `tolerance` before this cycle's request was sent. A reply built later than that is
+//! accepted even if it answers an earlier request, because its data is as new as this one's.
+//! A reply `j` periods old is refused when `j · h` exceeds the tolerance plus the spread of the
+//! transit below its typical value: at 200 Hz every stale reply; at 1 kHz with the default
+//! 2.5 ms, replies three or more cycles old (`docs/hil.md` says so).
 
-/// How fast the reference may fall \[ms per s\]: 200 ppm, four times a crystal's usual 50 ppm.
+/// How fast the reference may move \[ms per s\]: 200 ppm, four times a crystal's usual 50 ppm.
 pub const DRIFT_PER_S: f64 = 0.2;
 
 const PERIOD: f64 = 32768.0;
@@ -56,7 +62,7 @@ pub const AHEAD_MS: f64 = 10.0;
 /// One servo's clock, as the host sees it.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TickClock {
-    /// The upper envelope of `o` \[ms\], relative to the first calibration sample.
+    /// The typical `o` of fresh replies \[ms\], relative to the first calibration sample.
     reference: Option<f64>,
     /// The first calibration sample's `o` (keeps the arithmetic away from the wrap).
     base: f64,
@@ -84,45 +90,38 @@ impl TickClock {
     }
 
     /// A sample whose pairing with its request is certain (start-up: one request, every reply
-    /// waited for): it moves the reference up to it.
+    /// waited for): the reference becomes the smallest such `o`.
     pub fn calibrate(&mut self, tick: u16, sent_ns: u64) {
-        if self.reference.is_none() {
-            self.base = wrap(f64::from(tick) - sent_ns as f64 * 1e-6);
-            self.reference = Some(0.0);
-            self.at_ns = sent_ns;
-            return;
+        match self.reference {
+            None => {
+                self.base = wrap(f64::from(tick) - sent_ns as f64 * 1e-6);
+                self.reference = Some(0.0);
+            }
+            Some(r) => self.reference = Some(r.min(self.observed(tick, sent_ns))),
         }
-        let o = self.observed(tick, sent_ns);
-        self.follow(o, sent_ns);
+        self.at_ns = sent_ns;
     }
 
-    fn follow(&mut self, o: f64, now_ns: u64) {
-        let r = self.reference.unwrap_or(o);
-        let dt = now_ns.saturating_sub(self.at_ns) as f64 * 1e-9;
-        self.reference = Some(o.max(r - DRIFT_PER_S * dt));
-        self.at_ns = now_ns;
-    }
-
-    /// The verdict on a reply with `tick` to the request sent at `sent_ns`; a fresh reply
-    /// updates the reference. Uncalibrated: every reply is fresh (and calibrates).
+    /// The verdict on a reply with `tick` to the request sent at `sent_ns`; a fresh reply moves
+    /// the reference towards its `o`, at most [`DRIFT_PER_S`]. Uncalibrated: every reply is
+    /// fresh (and calibrates).
     pub fn check(&mut self, tick: u16, sent_ns: u64) -> Verdict {
         let Some(r) = self.reference else {
             self.calibrate(tick, sent_ns);
             return Verdict::Fresh;
         };
         let o = self.observed(tick, sent_ns);
-        let dt = sent_ns.saturating_sub(self.at_ns) as f64 * 1e-9;
-        let floor = r - DRIFT_PER_S * dt - self.tolerance_ms;
         if o > r + AHEAD_MS {
-            Verdict::Jumped { ahead_ms: o - r }
-        } else if o >= floor {
-            self.follow(o, sent_ns);
-            Verdict::Fresh
-        } else {
-            Verdict::Stale {
-                age_ms: r - DRIFT_PER_S * dt - o,
-            }
+            return Verdict::Jumped { ahead_ms: o - r };
         }
+        if o < r - self.tolerance_ms {
+            return Verdict::Stale { age_ms: r - o };
+        }
+        let dt = sent_ns.saturating_sub(self.at_ns) as f64 * 1e-9;
+        let step = DRIFT_PER_S * dt;
+        self.reference = Some(r + (o - r).clamp(-step, step));
+        self.at_ns = sent_ns;
+        Verdict::Fresh
     }
 }
 
@@ -162,6 +161,24 @@ mod tests {
                     let v = c.check(stale, sent);
                     prop_assert!(matches!(v, Verdict::Stale { .. }), "{:?}", v);
                 }
+            }
+        }
+
+        // Replies handled late now and then (a busy servo, or the twin's Python loop) are
+        // fresh, and do not make the next on-time replies look stale.
+        #[test]
+        fn late_handled_replies_do_not_move_the_reference(
+            offset in 0.0f64..32768.0,
+            transit in proptest::collection::vec((0.0f64..0.5, 0u8..10, 0.0f64..4.5), 50..600),
+        ) {
+            let h_ns = 5_000_000u64;
+            let mut c = TickClock::new(2.5);
+            c.calibrate(tick_at(0, offset), 0);
+            for (k, &(tr, pick, late)) in transit.iter().enumerate().skip(1) {
+                let sent = k as u64 * h_ns;
+                let t = tr + if pick == 0 { late } else { 0.0 };
+                let tick = tick_at(sent + (t * 1e6) as u64, offset);
+                prop_assert_eq!(c.check(tick, sent), Verdict::Fresh, "cycle {}", k);
             }
         }
 
