@@ -14,6 +14,11 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+/// Most joints a configuration may have (the loop's buffers are fixed arrays).
+pub const MAX_JOINTS: usize = 8;
+/// Most extra logged outputs per FMU.
+pub const MAX_EXTRA: usize = 32;
+
 /// A parameter value for an FMU: a TOML float sets a Real, an integer an Integer (or a Real
 /// when the variable is one), a boolean a Boolean.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -841,13 +846,10 @@ impl Config {
     fn validate(&self) -> Result<(), (String, String)> {
         let err = |f: &str, r: String| Err((f.to_string(), r));
         let n = self.joints.len();
-        if n == 0 || n > crate::cycle::MAX_JOINTS {
+        if n == 0 || n > MAX_JOINTS {
             return err(
                 "joints",
-                format!(
-                    "give 1 to {} [[joints]] entries, got {n}",
-                    crate::cycle::MAX_JOINTS
-                ),
+                format!("give 1 to {} [[joints]] entries, got {n}", MAX_JOINTS),
             );
         }
         for (i, j) in self.joints.iter().enumerate() {
@@ -879,11 +881,8 @@ impl Config {
                 ),
             );
         }
-        if s.log.len() > crate::cycle::MAX_EXTRA {
-            return err(
-                "signals.log",
-                format!("at most {} names", crate::cycle::MAX_EXTRA),
-            );
+        if s.log.len() > MAX_EXTRA {
+            return err("signals.log", format!("at most {} names", MAX_EXTRA));
         }
         let l = &self.cycle;
         if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 100_000.0) {
@@ -947,11 +946,8 @@ impl Config {
                     ),
                 );
             }
-            if p.log.len() > crate::cycle::MAX_EXTRA {
-                return err(
-                    "sil.signals.log",
-                    format!("at most {} names", crate::cycle::MAX_EXTRA),
-                );
+            if p.log.len() > MAX_EXTRA {
+                return err("sil.signals.log", format!("at most {} names", MAX_EXTRA));
             }
         }
         self.validate_devices()?;

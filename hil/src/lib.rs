@@ -4,8 +4,11 @@
 //! - [`xsens`]: Xsens MTi MTData2 codec (pure).
 //! - [`fmu_host`]: loads any FMI 2.0 Co-Simulation FMU (unzip, modelDescription.xml, dlopen).
 //! - [`config`]: the runner's TOML configuration, validated field by field.
-//! - [`cycle`]: the fixed-rate read -> step -> write loop over a [`cycle::Devices`] trait, its
-//!   timing and summary.
+//! - [`cycle`]: the fixed-rate read -> step -> write loop over a [`cycle::Devices`] trait.
+//! - [`controller_io`]: the controller FMU in the loop, its variables resolved by name.
+//! - [`summary`]: how a run ended, its timing histograms and counters, the lines printed.
+//! - [`status_line`]: the live line for a person at the rig, printed by its own thread.
+//! - [`realtime`]: SCHED_FIFO, mlockall, the absolute sleeps.
 //! - [`cycle_log`]: the per-cycle log, binary records in a memory-mapped file, and its CSV.
 //! - [`io_meter`]: the time the loop thread spends in device system calls.
 //! - [`safety`]: every monitor, the typed fault, the emergency stop paths and the guardian
@@ -18,12 +21,16 @@
 #![deny(clippy::undocumented_unsafe_blocks)]
 
 pub mod config;
+pub mod controller_io;
 pub mod cycle;
 pub mod cycle_log;
 pub mod devices;
 pub mod dynamixel;
 pub mod fmu_host;
 pub mod io_meter;
+pub mod realtime;
 pub mod safety;
 pub mod sil;
+pub mod status_line;
+pub mod summary;
 pub mod xsens;

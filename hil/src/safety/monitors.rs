@@ -2,8 +2,8 @@
 //! state machines over fixed arrays, no I/O, no allocation.
 
 use super::{Fault, Source};
+use crate::config::MAX_JOINTS;
 use crate::config::{JointLimits, OnLimit};
-use crate::cycle::MAX_JOINTS;
 
 /// Late cycles (`safety.max_late_periods`, `safety.max_overruns`).
 ///
