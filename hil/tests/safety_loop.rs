@@ -102,6 +102,9 @@ fn config(rate_hz: f64, duration: f64) -> Config {
     c.cycle.rate_hz = rate_hz;
     c.cycle.duration_s = Some(duration);
     c.safety.hold_s = 0.0.try_into().unwrap();
+    // the testbed's bounds, not sil.toml's tolerant ones
+    c.safety.max_late_periods = 3i64.try_into().unwrap();
+    c.safety.max_overruns = 5i64.try_into().unwrap();
     c
 }
 

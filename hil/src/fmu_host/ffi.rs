@@ -20,6 +20,7 @@ pub type Fmi2Status = c_int;
 pub type Fmi2Type = c_int;
 pub type Fmi2StatusKind = c_int;
 
+pub const FMI2_OK: Fmi2Status = 0;
 pub const FMI2_CO_SIMULATION: Fmi2Type = 1;
 pub const FMI2_TRUE: Fmi2Boolean = 1;
 pub const FMI2_FALSE: Fmi2Boolean = 0;
@@ -40,6 +41,9 @@ pub struct Fmi2CallbackFunctions {
     pub component_environment: Fmi2ComponentEnvironment,
 }
 
+// The prototypes of fmi2FunctionTypes.h (FMI 2.0). Public for the one place that calls those
+// taking an fmi2Component (instance.rs, `Ready::call`); values of these types come from
+// `Api::resolve` only.
 type GetStringFn = unsafe extern "C" fn() -> *const c_char;
 type InstantiateFn = unsafe extern "C" fn(
     Fmi2String,
@@ -51,9 +55,9 @@ type InstantiateFn = unsafe extern "C" fn(
     Fmi2Boolean,
 ) -> Fmi2Component;
 type FreeInstanceFn = unsafe extern "C" fn(Fmi2Component);
-type SetDebugLoggingFn =
+pub type SetDebugLoggingFn =
     unsafe extern "C" fn(Fmi2Component, Fmi2Boolean, usize, *const Fmi2String) -> Fmi2Status;
-type SetupExperimentFn = unsafe extern "C" fn(
+pub type SetupExperimentFn = unsafe extern "C" fn(
     Fmi2Component,
     Fmi2Boolean,
     Fmi2Real,
@@ -61,21 +65,23 @@ type SetupExperimentFn = unsafe extern "C" fn(
     Fmi2Boolean,
     Fmi2Real,
 ) -> Fmi2Status;
-type ComponentFn = unsafe extern "C" fn(Fmi2Component) -> Fmi2Status;
-type GetFn<T> =
+pub type ComponentFn = unsafe extern "C" fn(Fmi2Component) -> Fmi2Status;
+pub type GetFn<T> =
     unsafe extern "C" fn(Fmi2Component, *const Fmi2ValueReference, usize, *mut T) -> Fmi2Status;
-type SetFn<T> =
+pub type SetFn<T> =
     unsafe extern "C" fn(Fmi2Component, *const Fmi2ValueReference, usize, *const T) -> Fmi2Status;
-type DoStepFn = unsafe extern "C" fn(Fmi2Component, Fmi2Real, Fmi2Real, Fmi2Boolean) -> Fmi2Status;
-type StatusFn<T> = unsafe extern "C" fn(Fmi2Component, Fmi2StatusKind, *mut T) -> Fmi2Status;
-type GetFmuStateFn = unsafe extern "C" fn(Fmi2Component, *mut Fmi2FmuState) -> Fmi2Status;
-type SetFmuStateFn = unsafe extern "C" fn(Fmi2Component, Fmi2FmuState) -> Fmi2Status;
-type SerializedSizeFn = unsafe extern "C" fn(Fmi2Component, Fmi2FmuState, *mut usize) -> Fmi2Status;
-type SerializeFn =
+pub type DoStepFn =
+    unsafe extern "C" fn(Fmi2Component, Fmi2Real, Fmi2Real, Fmi2Boolean) -> Fmi2Status;
+pub type StatusFn<T> = unsafe extern "C" fn(Fmi2Component, Fmi2StatusKind, *mut T) -> Fmi2Status;
+pub type GetFmuStateFn = unsafe extern "C" fn(Fmi2Component, *mut Fmi2FmuState) -> Fmi2Status;
+pub type SetFmuStateFn = unsafe extern "C" fn(Fmi2Component, Fmi2FmuState) -> Fmi2Status;
+pub type SerializedSizeFn =
+    unsafe extern "C" fn(Fmi2Component, Fmi2FmuState, *mut usize) -> Fmi2Status;
+pub type SerializeFn =
     unsafe extern "C" fn(Fmi2Component, Fmi2FmuState, *mut Fmi2Byte, usize) -> Fmi2Status;
-type DeSerializeFn =
+pub type DeSerializeFn =
     unsafe extern "C" fn(Fmi2Component, *const Fmi2Byte, usize, *mut Fmi2FmuState) -> Fmi2Status;
-type DirectionalDerivativeFn = unsafe extern "C" fn(
+pub type DirectionalDerivativeFn = unsafe extern "C" fn(
     Fmi2Component,
     *const Fmi2ValueReference,
     usize,
@@ -84,14 +90,14 @@ type DirectionalDerivativeFn = unsafe extern "C" fn(
     *const Fmi2Real,
     *mut Fmi2Real,
 ) -> Fmi2Status;
-type SetRealInputDerivativesFn = unsafe extern "C" fn(
+pub type SetRealInputDerivativesFn = unsafe extern "C" fn(
     Fmi2Component,
     *const Fmi2ValueReference,
     usize,
     *const Fmi2Integer,
     *const Fmi2Real,
 ) -> Fmi2Status;
-type GetRealOutputDerivativesFn = unsafe extern "C" fn(
+pub type GetRealOutputDerivativesFn = unsafe extern "C" fn(
     Fmi2Component,
     *const Fmi2ValueReference,
     usize,

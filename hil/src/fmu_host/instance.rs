@@ -4,15 +4,16 @@
 //! not allow in the current state ([`Error::IllegalCall`]) instead of passing it on: an FMU is not
 //! required to survive an illegal call, and this host runs FMUs it did not write.
 
-use std::ffi::{c_char, c_int, c_void, CStr, CString};
+use std::ffi::{c_int, c_void, CStr, CString};
 use std::fmt;
+use std::marker::PhantomData;
 use std::mem::ManuallyDrop;
 use std::ptr::NonNull;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 use super::error::{Error, LogLines, Result, Status};
-use super::ffi::{self, Fmi2CallbackFunctions, Fmi2Status};
+use super::ffi::{self, Fmi2CallbackFunctions, Fmi2FmuState, Fmi2Status};
 use super::logger::{self, LogEnv, LogSink};
 use super::model_description::{ModelDescription, ValueReference};
 use super::Shared;
@@ -302,11 +303,16 @@ impl Instance {
         }
     }
 
-    /// Before an FMU call: the state check, and a fresh list of recent log lines.
-    fn begin(&self, function: &'static str, mask: u16) -> Result<()> {
+    /// Before an FMU call: the state check, and a fresh list of recent log lines. What it
+    /// returns makes the call ([`Ready::call`]), or the calls of one operation (a boolean array
+    /// in chunks: their log lines all go with its error).
+    fn begin(&self, function: &'static str, mask: u16) -> Result<Ready<'_>> {
         self.check_state(function, mask)?;
         self.pinned.env.begin_call();
-        Ok(())
+        Ok(Ready {
+            instance: self,
+            function,
+        })
     }
 
     /// After an FMU call: fmi2OK and fmi2Warning are success; anything else is an error with the
@@ -359,26 +365,14 @@ impl Instance {
             .map(|c| CString::new(*c))
             .collect::<std::result::Result<Vec<_>, _>>()
             .map_err(|_| self.invalid(F, "a category name contains a NUL byte".into()))?;
-        let pointers: Vec<*const c_char> = owned.iter().map(|c| c.as_ptr()).collect();
-        self.begin(F, allowed::ANY_BUT_FATAL)?;
-        // SAFETY: the component is live (freed only in Drop); `pointers` holds `len` valid C
-        // strings (owned by `owned`) for the duration of the call.
-        let raw = unsafe {
-            (self.shared.api.set_debug_logging)(
-                self.component(),
-                if logging_on {
-                    ffi::FMI2_TRUE
-                } else {
-                    ffi::FMI2_FALSE
-                },
-                pointers.len(),
-                if pointers.is_empty() {
-                    std::ptr::null()
-                } else {
-                    pointers.as_ptr()
-                },
-            )
-        };
+        let pointers = CStrs::new(&owned);
+        let raw = self
+            .begin(F, allowed::ANY_BUT_FATAL)?
+            .call(Call::SetDebugLogging(
+                self.shared.api.set_debug_logging,
+                fmi2_boolean(logging_on),
+                &pointers,
+            ))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -390,25 +384,14 @@ impl Instance {
         stop_time: Option<f64>,
     ) -> Result<()> {
         const F: &str = "fmi2SetupExperiment";
-        self.begin(F, allowed::SETUP)?;
-        let flag = |o: Option<f64>| {
-            if o.is_some() {
-                ffi::FMI2_TRUE
-            } else {
-                ffi::FMI2_FALSE
-            }
-        };
-        // SAFETY: the component is live; the arguments are plain values.
-        let raw = unsafe {
-            (self.shared.api.setup_experiment)(
-                self.component(),
-                flag(tolerance),
-                tolerance.unwrap_or(0.0),
-                start_time,
-                flag(stop_time),
-                stop_time.unwrap_or(0.0),
-            )
-        };
+        let raw = self.begin(F, allowed::SETUP)?.call(Call::SetupExperiment(
+            self.shared.api.setup_experiment,
+            fmi2_boolean(tolerance.is_some()),
+            tolerance.unwrap_or(0.0),
+            start_time,
+            fmi2_boolean(stop_time.is_some()),
+            stop_time.unwrap_or(0.0),
+        ))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -416,12 +399,10 @@ impl Instance {
         &mut self,
         function: &'static str,
         mask: u16,
-        f: unsafe extern "C" fn(ffi::Fmi2Component) -> Fmi2Status,
+        f: ffi::ComponentFn,
         next: InstanceState,
     ) -> Result<()> {
-        self.begin(function, mask)?;
-        // SAFETY: the component is live; `f` is the FMU's function of this prototype.
-        let raw = unsafe { f(self.component()) };
+        let raw = self.begin(function, mask)?.call(Call::Component(f))?;
         self.finish(function, raw)?;
         self.state = next;
         Ok(())
@@ -485,20 +466,12 @@ impl Instance {
         no_set_fmu_state_prior: bool,
     ) -> Result<StepOutcome> {
         const F: &str = "fmi2DoStep";
-        self.begin(F, allowed::DO_STEP)?;
-        // SAFETY: the component is live; the arguments are plain values.
-        let raw = unsafe {
-            (self.shared.api.do_step)(
-                self.component(),
-                current_time,
-                step_size,
-                if no_set_fmu_state_prior {
-                    ffi::FMI2_TRUE
-                } else {
-                    ffi::FMI2_FALSE
-                },
-            )
-        };
+        let raw = self.begin(F, allowed::DO_STEP)?.call(Call::DoStep(
+            self.shared.api.do_step,
+            current_time,
+            step_size,
+            fmi2_boolean(no_set_fmu_state_prior),
+        ))?;
         match Status::from_raw(raw) {
             Status::Discard => {
                 self.state = InstanceState::StepFailed;
@@ -520,12 +493,11 @@ impl Instance {
     pub fn set_real(&mut self, vrs: &[ValueReference], values: &[f64]) -> Result<()> {
         const F: &str = "fmi2SetReal";
         self.same_length(F, vrs.len(), values.len())?;
-        self.begin(F, allowed::SET)?;
-        // SAFETY: the component is live; both slices are valid for `len` elements, and the FMU
-        // only reads them during the call.
-        let raw = unsafe {
-            (self.shared.api.set_real)(self.component(), vrs.as_ptr(), vrs.len(), values.as_ptr())
-        };
+        let raw = self.begin(F, allowed::SET)?.call(Call::SetReal(
+            self.shared.api.set_real,
+            vrs,
+            values,
+        ))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -533,12 +505,9 @@ impl Instance {
     pub fn get_real(&mut self, vrs: &[ValueReference], out: &mut [f64]) -> Result<()> {
         const F: &str = "fmi2GetReal";
         self.same_length(F, vrs.len(), out.len())?;
-        self.begin(F, allowed::GET)?;
-        // SAFETY: the component is live; `vrs` is valid for reading and `out` for writing `len`
-        // elements during the call.
-        let raw = unsafe {
-            (self.shared.api.get_real)(self.component(), vrs.as_ptr(), vrs.len(), out.as_mut_ptr())
-        };
+        let raw =
+            self.begin(F, allowed::GET)?
+                .call(Call::GetReal(self.shared.api.get_real, vrs, out))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -546,16 +515,11 @@ impl Instance {
     pub fn set_integer(&mut self, vrs: &[ValueReference], values: &[i32]) -> Result<()> {
         const F: &str = "fmi2SetInteger";
         self.same_length(F, vrs.len(), values.len())?;
-        self.begin(F, allowed::SET)?;
-        // SAFETY: as in set_real; i32 is fmi2Integer (int).
-        let raw = unsafe {
-            (self.shared.api.set_integer)(
-                self.component(),
-                vrs.as_ptr(),
-                vrs.len(),
-                values.as_ptr(),
-            )
-        };
+        let raw = self.begin(F, allowed::SET)?.call(Call::SetInt(
+            self.shared.api.set_integer,
+            vrs,
+            values,
+        ))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -563,16 +527,11 @@ impl Instance {
     pub fn get_integer(&mut self, vrs: &[ValueReference], out: &mut [i32]) -> Result<()> {
         const F: &str = "fmi2GetInteger";
         self.same_length(F, vrs.len(), out.len())?;
-        self.begin(F, allowed::GET)?;
-        // SAFETY: as in get_real; i32 is fmi2Integer (int).
-        let raw = unsafe {
-            (self.shared.api.get_integer)(
-                self.component(),
-                vrs.as_ptr(),
-                vrs.len(),
-                out.as_mut_ptr(),
-            )
-        };
+        let raw = self.begin(F, allowed::GET)?.call(Call::GetInt(
+            self.shared.api.get_integer,
+            vrs,
+            out,
+        ))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -580,50 +539,42 @@ impl Instance {
     pub fn set_boolean(&mut self, vrs: &[ValueReference], values: &[bool]) -> Result<()> {
         const F: &str = "fmi2SetBoolean";
         self.same_length(F, vrs.len(), values.len())?;
-        self.begin(F, allowed::SET)?;
+        let ready = self.begin(F, allowed::SET)?;
+        let f = self.shared.api.set_boolean;
         let mut buffer = [ffi::FMI2_FALSE; BOOL_CHUNK];
+        // One call per chunk, up to the first that fails; its status is the answer.
+        let mut raw = ffi::FMI2_OK;
         for (vr, chunk) in vrs.chunks(BOOL_CHUNK).zip(values.chunks(BOOL_CHUNK)) {
             for (b, &v) in buffer.iter_mut().zip(chunk) {
                 *b = c_int::from(v);
             }
-            // SAFETY: the component is live; `vr` and the first `vr.len()` entries of `buffer`
-            // are valid for reading during the call.
-            let raw = unsafe {
-                (self.shared.api.set_boolean)(
-                    self.component(),
-                    vr.as_ptr(),
-                    vr.len(),
-                    buffer.as_ptr(),
-                )
-            };
-            self.finish(F, raw)?;
+            raw = ready.call(Call::SetInt(f, vr, &buffer[..vr.len()]))?;
+            if !Status::from_raw(raw).is_success() {
+                break;
+            }
         }
-        Ok(())
+        self.finish(F, raw).map(drop)
     }
 
     /// fmi2GetBoolean; converted from fmi2Boolean on the stack, no allocation.
     pub fn get_boolean(&mut self, vrs: &[ValueReference], out: &mut [bool]) -> Result<()> {
         const F: &str = "fmi2GetBoolean";
         self.same_length(F, vrs.len(), out.len())?;
-        self.begin(F, allowed::GET)?;
+        let ready = self.begin(F, allowed::GET)?;
+        let f = self.shared.api.get_boolean;
         let mut buffer = [ffi::FMI2_FALSE; BOOL_CHUNK];
+        // One call per chunk, up to the first that fails; its status is the answer.
+        let mut raw = ffi::FMI2_OK;
         for (vr, chunk) in vrs.chunks(BOOL_CHUNK).zip(out.chunks_mut(BOOL_CHUNK)) {
-            // SAFETY: the component is live; `vr` is valid for reading and the first `vr.len()`
-            // entries of `buffer` for writing during the call.
-            let raw = unsafe {
-                (self.shared.api.get_boolean)(
-                    self.component(),
-                    vr.as_ptr(),
-                    vr.len(),
-                    buffer.as_mut_ptr(),
-                )
-            };
-            self.finish(F, raw)?;
+            raw = ready.call(Call::GetInt(f, vr, &mut buffer[..vr.len()]))?;
+            if !Status::from_raw(raw).is_success() {
+                break;
+            }
             for (o, &b) in chunk.iter_mut().zip(&buffer) {
                 *o = b != ffi::FMI2_FALSE;
             }
         }
-        Ok(())
+        self.finish(F, raw).map(drop)
     }
 
     /// fmi2SetString (the strings are copied to C strings: this allocates).
@@ -635,36 +586,25 @@ impl Instance {
             .map(|s| CString::new(*s))
             .collect::<std::result::Result<Vec<_>, _>>()
             .map_err(|_| self.invalid(F, "a value contains a NUL byte".into()))?;
-        let pointers: Vec<*const c_char> = owned.iter().map(|c| c.as_ptr()).collect();
-        self.begin(F, allowed::SET)?;
-        // SAFETY: the component is live; `vrs` and `pointers` (valid C strings owned by `owned`)
-        // are valid for `len` elements during the call; the FMU copies what it keeps.
-        let raw = unsafe {
-            (self.shared.api.set_string)(
-                self.component(),
-                vrs.as_ptr(),
-                vrs.len(),
-                pointers.as_ptr(),
-            )
-        };
+        let pointers = CStrs::new(&owned);
+        let raw = self.begin(F, allowed::SET)?.call(Call::SetString(
+            self.shared.api.set_string,
+            vrs,
+            &pointers,
+        ))?;
         self.finish(F, raw).map(drop)
     }
 
     /// fmi2GetString, copied out (the FMU's pointers are only valid until its next call).
     pub fn get_string(&mut self, vrs: &[ValueReference]) -> Result<Vec<String>> {
         const F: &str = "fmi2GetString";
-        self.begin(F, allowed::GET)?;
-        let mut pointers: Vec<*const c_char> = vec![std::ptr::null(); vrs.len()];
-        // SAFETY: the component is live; `vrs` is valid for reading and `pointers` for writing
-        // `len` elements during the call.
-        let raw = unsafe {
-            (self.shared.api.get_string)(
-                self.component(),
-                vrs.as_ptr(),
-                vrs.len(),
-                pointers.as_mut_ptr(),
-            )
-        };
+        let ready = self.begin(F, allowed::GET)?;
+        let mut pointers: Vec<ffi::Fmi2String> = vec![std::ptr::null(); vrs.len()];
+        let raw = ready.call(Call::GetString(
+            self.shared.api.get_string,
+            vrs,
+            &mut pointers,
+        ))?;
         self.finish(F, raw)?;
         let mut values = Vec::with_capacity(pointers.len());
         for (i, &p) in pointers.iter().enumerate() {
@@ -701,20 +641,9 @@ impl Instance {
                 "the FMU does not declare providesDirectionalDerivative".into(),
             )
         })?;
-        self.begin(F, allowed::GET)?;
-        // SAFETY: the component is live; every slice is valid for its length during the call
-        // (`out` for writing).
-        let raw = unsafe {
-            f(
-                self.component(),
-                unknowns.as_ptr(),
-                unknowns.len(),
-                knowns.as_ptr(),
-                knowns.len(),
-                seed.as_ptr(),
-                out.as_mut_ptr(),
-            )
-        };
+        let raw = self
+            .begin(F, allowed::GET)?
+            .call(Call::DirectionalDerivative(f, unknowns, knowns, seed, out))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -733,17 +662,9 @@ impl Instance {
             .api
             .set_real_input_derivatives
             .ok_or_else(|| self.invalid(F, "the FMU does not export it".into()))?;
-        self.begin(F, allowed::DERIVATIVES_SET)?;
-        // SAFETY: the component is live; the slices are valid for `len` elements.
-        let raw = unsafe {
-            f(
-                self.component(),
-                vrs.as_ptr(),
-                vrs.len(),
-                orders.as_ptr(),
-                values.as_ptr(),
-            )
-        };
+        let raw = self
+            .begin(F, allowed::DERIVATIVES_SET)?
+            .call(Call::SetRealInputDerivatives(f, vrs, orders, values))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -762,33 +683,23 @@ impl Instance {
             .api
             .get_real_output_derivatives
             .ok_or_else(|| self.invalid(F, "the FMU does not export it".into()))?;
-        self.begin(F, allowed::DERIVATIVES_GET)?;
-        // SAFETY: the component is live; the slices are valid for `len` elements (`out` for
-        // writing).
-        let raw = unsafe {
-            f(
-                self.component(),
-                vrs.as_ptr(),
-                vrs.len(),
-                orders.as_ptr(),
-                out.as_mut_ptr(),
-            )
-        };
+        let raw = self
+            .begin(F, allowed::DERIVATIVES_GET)?
+            .call(Call::GetRealOutputDerivatives(f, vrs, orders, out))?;
         self.finish(F, raw).map(drop)
     }
 
     /// A status query: `Ok(None)` when the FMU answers fmi2Discard (information not available).
+    /// `call` makes the query with the out-value, which starts as `init`.
     fn status_query<T: Copy>(
         &mut self,
         function: &'static str,
-        f: unsafe extern "C" fn(ffi::Fmi2Component, ffi::Fmi2StatusKind, *mut T) -> Fmi2Status,
-        kind: ffi::Fmi2StatusKind,
         init: T,
+        call: impl FnOnce(&mut T) -> Call<'_>,
     ) -> Result<Option<T>> {
-        self.begin(function, allowed::STATUS)?;
+        let ready = self.begin(function, allowed::STATUS)?;
         let mut value = init;
-        // SAFETY: the component is live; `value` is valid for writing during the call.
-        let raw = unsafe { f(self.component(), kind, &mut value) };
+        let raw = ready.call(call(&mut value))?;
         if Status::from_raw(raw) == Status::Discard {
             return Ok(None);
         }
@@ -799,42 +710,35 @@ impl Instance {
     /// fmi2GetRealStatus(fmi2LastSuccessfulTime), after a discarded step.
     pub fn last_successful_time(&mut self) -> Result<Option<f64>> {
         let f = self.shared.api.get_real_status;
-        self.status_query(
-            "fmi2GetRealStatus",
-            f,
-            ffi::FMI2_LAST_SUCCESSFUL_TIME,
-            f64::NAN,
-        )
+        self.status_query("fmi2GetRealStatus", f64::NAN, |v| {
+            Call::RealStatus(f, ffi::FMI2_LAST_SUCCESSFUL_TIME, v)
+        })
     }
 
     /// fmi2GetBooleanStatus(fmi2Terminated): whether the FMU wants the simulation to end.
     pub fn terminated(&mut self) -> Result<Option<bool>> {
         let f = self.shared.api.get_boolean_status;
-        self.status_query(
-            "fmi2GetBooleanStatus",
-            f,
-            ffi::FMI2_TERMINATED,
-            ffi::FMI2_FALSE,
-        )
+        self.status_query("fmi2GetBooleanStatus", ffi::FMI2_FALSE, |v| {
+            Call::IntStatus(f, ffi::FMI2_TERMINATED, v)
+        })
         .map(|o| o.map(|b| b != ffi::FMI2_FALSE))
     }
 
     /// fmi2GetStatus(fmi2DoStepStatus), for an asynchronous step.
     pub fn do_step_status(&mut self) -> Result<Option<Status>> {
         let f = self.shared.api.get_status;
-        self.status_query("fmi2GetStatus", f, ffi::FMI2_DO_STEP_STATUS, 0)
-            .map(|o| o.map(Status::from_raw))
+        self.status_query("fmi2GetStatus", 0, |v| {
+            Call::IntStatus(f, ffi::FMI2_DO_STEP_STATUS, v)
+        })
+        .map(|o| o.map(Status::from_raw))
     }
 
     /// fmi2GetStringStatus(fmi2PendingStatus), copied out.
     pub fn pending_status(&mut self) -> Result<Option<String>> {
         let f = self.shared.api.get_string_status;
-        let p = self.status_query(
-            "fmi2GetStringStatus",
-            f,
-            ffi::FMI2_PENDING_STATUS,
-            std::ptr::null(),
-        )?;
+        let p = self.status_query("fmi2GetStringStatus", std::ptr::null(), |v| {
+            Call::StringStatus(f, ffi::FMI2_PENDING_STATUS, v)
+        })?;
         Ok(p.filter(|p| !p.is_null()).map(|p| {
             // SAFETY: non-NULL; a NUL-terminated string of the FMU valid until its next call.
             unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
@@ -844,7 +748,7 @@ impl Instance {
     /// fmi2GetIntegerStatus of `kind` (no kind is defined for it by FMI 2.0; for vendor use).
     pub fn integer_status(&mut self, kind: i32) -> Result<Option<i32>> {
         let f = self.shared.api.get_integer_status;
-        self.status_query("fmi2GetIntegerStatus", f, kind, 0)
+        self.status_query("fmi2GetIntegerStatus", 0, |v| Call::IntStatus(f, kind, v))
     }
 
     fn state_api(&self, function: &'static str) -> Result<&ffi::StateApi> {
@@ -872,11 +776,10 @@ impl Instance {
     pub fn get_fmu_state(&mut self) -> Result<FmuState> {
         const F: &str = "fmi2GetFMUstate";
         let get = self.state_api(F)?.get;
-        self.begin(F, allowed::FMU_STATE)?;
-        let mut state: ffi::Fmi2FmuState = std::ptr::null_mut();
-        // SAFETY: the component is live; `state` is a valid out pointer holding NULL (asking the
-        // FMU for a new state).
-        let raw = unsafe { get(self.component(), &mut state) };
+        let ready = self.begin(F, allowed::FMU_STATE)?;
+        // NULL: asking the FMU for a new state.
+        let mut state: Fmi2FmuState = std::ptr::null_mut();
+        let raw = ready.call(Call::GetFmuState(get, &mut state))?;
         self.finish(F, raw)?;
         let ptr = NonNull::new(state)
             .ok_or_else(|| self.invalid(F, "the FMU returned fmi2OK and a NULL state".into()))?;
@@ -892,10 +795,9 @@ impl Instance {
         const F: &str = "fmi2GetFMUstate";
         let get = self.state_api(F)?.get;
         self.check_owner(F, state)?;
-        self.begin(F, allowed::FMU_STATE)?;
+        let ready = self.begin(F, allowed::FMU_STATE)?;
         let mut p = state.ptr.as_ptr();
-        // SAFETY: the component is live; `p` is a state this instance returned and has not freed.
-        let raw = unsafe { get(self.component(), &mut p) };
+        let raw = ready.call(Call::GetFmuState(get, &mut p))?;
         self.finish(F, raw)?;
         if p != state.ptr.as_ptr() {
             // The FMU replaced the state: track the new pointer.
@@ -915,9 +817,9 @@ impl Instance {
         const F: &str = "fmi2SetFMUstate";
         let set = self.state_api(F)?.set;
         self.check_owner(F, state)?;
-        self.begin(F, allowed::FMU_STATE)?;
-        // SAFETY: the component is live; the state was returned by this instance, not freed.
-        let raw = unsafe { set(self.component(), state.ptr.as_ptr()) };
+        let raw = self
+            .begin(F, allowed::FMU_STATE)?
+            .call(Call::SetFmuState(set, state.ptr.as_ptr()))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -926,12 +828,11 @@ impl Instance {
         const F: &str = "fmi2FreeFMUstate";
         let free = self.state_api(F)?.free;
         self.check_owner(F, &state)?;
+        // Off the live list first: `state` is consumed, so it is freed at most once.
         self.fmu_states.retain(|s| *s != state.ptr);
-        self.begin(F, allowed::FMU_STATE)?;
+        let ready = self.begin(F, allowed::FMU_STATE)?;
         let mut p = state.ptr.as_ptr();
-        // SAFETY: the component is live; the state was returned by this instance and is freed
-        // exactly once (it was removed from the live list above and `state` is consumed).
-        let raw = unsafe { free(self.component(), &mut p) };
+        let raw = ready.call(Call::GetFmuState(free, &mut p))?;
         self.finish(F, raw).map(drop)
     }
 
@@ -947,27 +848,20 @@ impl Instance {
     /// fmi2SerializedFMUstateSize + fmi2SerializeFMUstate.
     pub fn serialize_fmu_state(&mut self, state: &FmuState) -> Result<Vec<u8>> {
         const F: &str = "fmi2SerializeFMUstate";
+        const SIZE: &str = "fmi2SerializedFMUstateSize";
         let api = self.serialize_api(F)?;
         let (size_fn, serialize) = (api.size, api.serialize);
         self.check_owner(F, state)?;
-        self.begin("fmi2SerializedFMUstateSize", allowed::FMU_STATE)?;
+        let ready = self.begin(SIZE, allowed::FMU_STATE)?;
         let mut size = 0usize;
-        // SAFETY: the component is live; the state is this instance's; `size` is a valid out
-        // pointer.
-        let raw = unsafe { size_fn(self.component(), state.ptr.as_ptr(), &mut size) };
-        self.finish("fmi2SerializedFMUstateSize", raw)?;
+        let raw = ready.call(Call::SerializedSize(size_fn, state.ptr.as_ptr(), &mut size))?;
+        self.finish(SIZE, raw)?;
         let mut bytes = vec![0u8; size];
-        self.begin(F, allowed::FMU_STATE)?;
-        // SAFETY: the component is live; `bytes` is valid for writing `size` bytes (fmi2Byte is
-        // char, the same size and alignment as u8).
-        let raw = unsafe {
-            serialize(
-                self.component(),
-                state.ptr.as_ptr(),
-                bytes.as_mut_ptr().cast(),
-                size,
-            )
-        };
+        let raw = self.begin(F, allowed::FMU_STATE)?.call(Call::Serialize(
+            serialize,
+            state.ptr.as_ptr(),
+            &mut bytes,
+        ))?;
         self.finish(F, raw)?;
         Ok(bytes)
     }
@@ -976,18 +870,10 @@ impl Instance {
     pub fn deserialize_fmu_state(&mut self, bytes: &[u8]) -> Result<FmuState> {
         const F: &str = "fmi2DeSerializeFMUstate";
         let deserialize = self.serialize_api(F)?.deserialize;
-        self.begin(F, allowed::FMU_STATE)?;
-        let mut state: ffi::Fmi2FmuState = std::ptr::null_mut();
-        // SAFETY: the component is live; `bytes` is valid for reading `len` bytes; `state` is a
-        // valid out pointer holding NULL (a new state).
-        let raw = unsafe {
-            deserialize(
-                self.component(),
-                bytes.as_ptr().cast(),
-                bytes.len(),
-                &mut state,
-            )
-        };
+        let ready = self.begin(F, allowed::FMU_STATE)?;
+        // NULL: a new state.
+        let mut state: Fmi2FmuState = std::ptr::null_mut();
+        let raw = ready.call(Call::DeSerialize(deserialize, bytes, &mut state))?;
         self.finish(F, raw)?;
         let ptr = NonNull::new(state)
             .ok_or_else(|| self.invalid(F, "the FMU returned fmi2OK and a NULL state".into()))?;
@@ -996,6 +882,256 @@ impl Instance {
             ptr,
             owner: self.owner_id(),
         })
+    }
+}
+
+/// fmi2True or fmi2False.
+fn fmi2_boolean(b: bool) -> ffi::Fmi2Boolean {
+    if b {
+        ffi::FMI2_TRUE
+    } else {
+        ffi::FMI2_FALSE
+    }
+}
+
+/// Pointers to C strings borrowed for `'a`: each is valid and NUL-terminated while this lives.
+struct CStrs<'a> {
+    pointers: Vec<ffi::Fmi2String>,
+    _strings: PhantomData<&'a [CString]>,
+}
+
+impl<'a> CStrs<'a> {
+    fn new(strings: &'a [CString]) -> CStrs<'a> {
+        CStrs {
+            pointers: strings.iter().map(|c| c.as_ptr()).collect(),
+            _strings: PhantomData,
+        }
+    }
+}
+
+/// One FMI 2.0 call on an instance's component: the function (a field of the table resolved at
+/// load, `Shared::api`, typed by its FMI 2.0 prototype) and its other arguments in safe form:
+/// an array is a slice (its pointer and its length go together), an out-value a `&mut`, an
+/// array of C strings a [`CStrs`]. [`Ready::call`] makes the C call.
+enum Call<'a> {
+    /// fmi2EnterInitializationMode, fmi2ExitInitializationMode, fmi2Terminate, fmi2Reset,
+    /// fmi2CancelStep.
+    Component(ffi::ComponentFn),
+    /// fmi2SetDebugLogging(loggingOn, categories); no category is passed as (0, NULL).
+    SetDebugLogging(ffi::SetDebugLoggingFn, ffi::Fmi2Boolean, &'a CStrs<'a>),
+    /// fmi2SetupExperiment(toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime).
+    SetupExperiment(
+        ffi::SetupExperimentFn,
+        ffi::Fmi2Boolean,
+        f64,
+        f64,
+        ffi::Fmi2Boolean,
+        f64,
+    ),
+    /// fmi2DoStep(currentCommunicationPoint, communicationStepSize,
+    /// noSetFMUStatePriorToCurrentPoint).
+    DoStep(ffi::DoStepFn, f64, f64, ffi::Fmi2Boolean),
+    /// fmi2SetReal(vr, value).
+    SetReal(ffi::SetFn<f64>, &'a [ValueReference], &'a [f64]),
+    /// fmi2GetReal(vr, value).
+    GetReal(ffi::GetFn<f64>, &'a [ValueReference], &'a mut [f64]),
+    /// fmi2SetInteger or fmi2SetBoolean (fmi2Boolean is an int too) (vr, value).
+    SetInt(ffi::SetFn<c_int>, &'a [ValueReference], &'a [c_int]),
+    /// fmi2GetInteger or fmi2GetBoolean (vr, value).
+    GetInt(ffi::GetFn<c_int>, &'a [ValueReference], &'a mut [c_int]),
+    /// fmi2SetString(vr, value).
+    SetString(
+        ffi::SetFn<ffi::Fmi2String>,
+        &'a [ValueReference],
+        &'a CStrs<'a>,
+    ),
+    /// fmi2GetString(vr, value): the FMU writes its own pointers.
+    GetString(
+        ffi::GetFn<ffi::Fmi2String>,
+        &'a [ValueReference],
+        &'a mut [ffi::Fmi2String],
+    ),
+    /// fmi2GetDirectionalDerivative(vUnknown_ref, vKnown_ref, dvKnown, dvUnknown).
+    DirectionalDerivative(
+        ffi::DirectionalDerivativeFn,
+        &'a [ValueReference],
+        &'a [ValueReference],
+        &'a [f64],
+        &'a mut [f64],
+    ),
+    /// fmi2SetRealInputDerivatives(vr, order, value).
+    SetRealInputDerivatives(
+        ffi::SetRealInputDerivativesFn,
+        &'a [ValueReference],
+        &'a [c_int],
+        &'a [f64],
+    ),
+    /// fmi2GetRealOutputDerivatives(vr, order, value).
+    GetRealOutputDerivatives(
+        ffi::GetRealOutputDerivativesFn,
+        &'a [ValueReference],
+        &'a [c_int],
+        &'a mut [f64],
+    ),
+    /// fmi2GetRealStatus(kind, value).
+    RealStatus(ffi::StatusFn<f64>, ffi::Fmi2StatusKind, &'a mut f64),
+    /// fmi2GetStatus (fmi2Status is an int), fmi2GetIntegerStatus or fmi2GetBooleanStatus
+    /// (kind, value).
+    IntStatus(ffi::StatusFn<c_int>, ffi::Fmi2StatusKind, &'a mut c_int),
+    /// fmi2GetStringStatus(kind, value): the FMU writes its own pointer.
+    StringStatus(
+        ffi::StatusFn<ffi::Fmi2String>,
+        ffi::Fmi2StatusKind,
+        &'a mut ffi::Fmi2String,
+    ),
+    /// fmi2GetFMUstate or fmi2FreeFMUstate (FMUstate*): NULL or a state of this instance.
+    GetFmuState(ffi::GetFmuStateFn, &'a mut Fmi2FmuState),
+    /// fmi2SetFMUstate(FMUstate): a state of this instance.
+    SetFmuState(ffi::SetFmuStateFn, Fmi2FmuState),
+    /// fmi2SerializedFMUstateSize(FMUstate, size): a state of this instance.
+    SerializedSize(ffi::SerializedSizeFn, Fmi2FmuState, &'a mut usize),
+    /// fmi2SerializeFMUstate(FMUstate, serializedState, size): a state of this instance.
+    Serialize(ffi::SerializeFn, Fmi2FmuState, &'a mut [u8]),
+    /// fmi2DeSerializeFMUstate(serializedState, size, FMUstate*): NULL (a new state).
+    DeSerialize(ffi::DeSerializeFn, &'a [u8], &'a mut Fmi2FmuState),
+}
+
+impl Call<'_> {
+    /// Where one count goes with several arrays: the first (count, array length) that differ.
+    fn mismatch(&self) -> Option<(usize, usize)> {
+        let differ = |count: usize, len: usize| (count != len).then_some((count, len));
+        match self {
+            Call::SetReal(_, vrs, values) => differ(vrs.len(), values.len()),
+            Call::GetReal(_, vrs, values) => differ(vrs.len(), values.len()),
+            Call::SetInt(_, vrs, values) => differ(vrs.len(), values.len()),
+            Call::GetInt(_, vrs, values) => differ(vrs.len(), values.len()),
+            Call::SetString(_, vrs, values) => differ(vrs.len(), values.pointers.len()),
+            Call::GetString(_, vrs, values) => differ(vrs.len(), values.len()),
+            Call::DirectionalDerivative(_, unknowns, knowns, seed, out) => {
+                differ(knowns.len(), seed.len()).or_else(|| differ(unknowns.len(), out.len()))
+            }
+            Call::SetRealInputDerivatives(_, vrs, orders, values) => {
+                differ(vrs.len(), orders.len()).or_else(|| differ(vrs.len(), values.len()))
+            }
+            Call::GetRealOutputDerivatives(_, vrs, orders, values) => {
+                differ(vrs.len(), orders.len()).or_else(|| differ(vrs.len(), values.len()))
+            }
+            Call::Component(..)
+            | Call::SetDebugLogging(..)
+            | Call::SetupExperiment(..)
+            | Call::DoStep(..)
+            | Call::RealStatus(..)
+            | Call::IntStatus(..)
+            | Call::StringStatus(..)
+            | Call::GetFmuState(..)
+            | Call::SetFmuState(..)
+            | Call::SerializedSize(..)
+            | Call::Serialize(..)
+            | Call::DeSerialize(..) => None,
+        }
+    }
+}
+
+/// A call the FMI 2.0 state machine allows now. Only [`Instance::begin`] makes one, after the
+/// state check; it borrows the instance, so neither the state (changed only through `&mut`)
+/// nor the component (freed only in Drop) can change while it lives.
+struct Ready<'a> {
+    instance: &'a Instance,
+    function: &'static str,
+}
+
+impl Ready<'_> {
+    /// The FFI call of every FMU function taking the instance's component: `call` on it, and
+    /// the raw fmi2Status back (mapped by the caller: `Instance::finish` or its own rule).
+    /// Refuses, as `Instance::same_length` does, a count that does not fit every array it goes
+    /// with (the wrappers refuse those first, in their own order, so this never fires there).
+    fn call(&self, call: Call<'_>) -> Result<Fmi2Status> {
+        if let Some((count, len)) = call.mismatch() {
+            self.instance.same_length(self.function, count, len)?;
+        }
+        let c = self.instance.component();
+        // SAFETY: the one FFI call on a component. Every arm is sound because:
+        // - state: `self` exists, so `Instance::begin` found `self.function` allowed in the
+        //   instance's state, and `self` borrows the instance, so the state is unchanged since;
+        // - function: each `Call` holds a field of `Shared::api`, the FMU's export of that name
+        //   resolved at load (`Api::resolve`), typed by its FMI 2.0 prototype, and its arm passes
+        //   exactly that prototype's arguments;
+        // - component: `c` is the non-NULL pointer fmi2Instantiate returned for this instance,
+        //   freed only in Drop (ruled out by the borrow); calls on it never overlap (Instance is
+        //   not Sync, and every wrapper takes `&mut self`);
+        // - callbacks: the callback struct, the strings and the LogEnv the FMU may use are pinned
+        //   in `Instance::pinned` until after fmi2FreeInstance;
+        // - arrays: each pointer comes from a slice (or `CStrs`, pointers into CStrings) borrowed
+        //   for the call, shared where the FMU reads and `&mut` where it writes, with that
+        //   slice's own length as its count; a count that goes with several arrays fits each of
+        //   them (`mismatch` above); fmi2Byte (char) has the size and alignment of u8;
+        // - FMU states: NULL (asking for a new one) or a state of this instance not freed yet, as
+        //   the wrappers check (`Instance::check_owner`; free_fmu_state consumes its handle).
+        let raw = unsafe {
+            match call {
+                Call::Component(f) => f(c),
+                Call::SetDebugLogging(f, logging_on, categories) => {
+                    let p = &categories.pointers;
+                    let array = if p.is_empty() {
+                        std::ptr::null()
+                    } else {
+                        p.as_ptr()
+                    };
+                    f(c, logging_on, p.len(), array)
+                }
+                Call::SetupExperiment(
+                    f,
+                    tolerance_defined,
+                    tolerance,
+                    start,
+                    stop_defined,
+                    stop,
+                ) => f(c, tolerance_defined, tolerance, start, stop_defined, stop),
+                Call::DoStep(f, t, h, no_prior) => f(c, t, h, no_prior),
+                Call::SetReal(f, vrs, values) => f(c, vrs.as_ptr(), vrs.len(), values.as_ptr()),
+                Call::GetReal(f, vrs, values) => f(c, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()),
+                Call::SetInt(f, vrs, values) => f(c, vrs.as_ptr(), vrs.len(), values.as_ptr()),
+                Call::GetInt(f, vrs, values) => f(c, vrs.as_ptr(), vrs.len(), values.as_mut_ptr()),
+                Call::SetString(f, vrs, values) => {
+                    f(c, vrs.as_ptr(), vrs.len(), values.pointers.as_ptr())
+                }
+                Call::GetString(f, vrs, values) => {
+                    f(c, vrs.as_ptr(), vrs.len(), values.as_mut_ptr())
+                }
+                Call::DirectionalDerivative(f, unknowns, knowns, seed, out) => f(
+                    c,
+                    unknowns.as_ptr(),
+                    unknowns.len(),
+                    knowns.as_ptr(),
+                    knowns.len(),
+                    seed.as_ptr(),
+                    out.as_mut_ptr(),
+                ),
+                Call::SetRealInputDerivatives(f, vrs, orders, values) => {
+                    f(c, vrs.as_ptr(), vrs.len(), orders.as_ptr(), values.as_ptr())
+                }
+                Call::GetRealOutputDerivatives(f, vrs, orders, values) => f(
+                    c,
+                    vrs.as_ptr(),
+                    vrs.len(),
+                    orders.as_ptr(),
+                    values.as_mut_ptr(),
+                ),
+                Call::RealStatus(f, kind, value) => f(c, kind, value),
+                Call::IntStatus(f, kind, value) => f(c, kind, value),
+                Call::StringStatus(f, kind, value) => f(c, kind, value),
+                Call::GetFmuState(f, state) => f(c, state),
+                Call::SetFmuState(f, state) => f(c, state),
+                Call::SerializedSize(f, state, size) => f(c, state, size),
+                Call::Serialize(f, state, bytes) => {
+                    f(c, state, bytes.as_mut_ptr().cast(), bytes.len())
+                }
+                Call::DeSerialize(f, bytes, state) => {
+                    f(c, bytes.as_ptr().cast(), bytes.len(), state)
+                }
+            }
+        };
+        Ok(raw)
     }
 }
 
