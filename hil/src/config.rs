@@ -441,8 +441,8 @@ pub enum LatencyPolicy {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ImuSetup {
-    /// GoToConfig, SetOutputConfiguration (orientation, rate of turn, packet counter),
-    /// GoToMeasurement, then the stream is checked.
+    /// GoToConfig, SetOutputConfiguration (packet counter, SampleTimeFine, orientation, rate
+    /// of turn, StatusWord), GoToMeasurement, then the stream is checked.
     Configure,
     /// Nothing is written to the IMU; its stream must carry what is mapped.
     Verify,
@@ -660,7 +660,8 @@ pub struct ImuConfig {
     /// "configure" (default: write the output configuration) or "verify" (write nothing).
     #[serde(default = "default_imu_setup")]
     pub setup: ImuSetup,
-    /// No sample for longer than this is a fault \[ms\]. Default 50.
+    /// A latest sample older than this, counted from when it was taken (SampleTimeFine), is a
+    /// fault, and so is an orientation filter not valid for longer \[ms\]. Default 50.
     #[serde(default = "default_max_age_ms")]
     pub max_age_ms: f64,
     /// How the sensor is mounted: `{ forward = "+x", starboard = "-y" }` (the default: upright,

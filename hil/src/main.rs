@@ -468,12 +468,19 @@ fn run(
     if let Some(imu) = devices.imu() {
         let s = imu.stats();
         println!(
-            "imu: {} MTData2 packets, {} samples, {} without the mapped outputs, {} unparsable, {} checksum errors",
+            "imu: {} MTData2 packets, {} samples, {} without the mapped outputs, {} unparsable, {} checksum errors; {} repeats and {} older packets refused, {} gaps ({} packets lost), {} superseded in a drain, {} with the filter not valid, {} clock re-anchors",
             s.packets,
             s.samples,
             s.incomplete,
             s.bad_packets,
-            imu.checksum_errors()
+            imu.checksum_errors(),
+            s.repeats,
+            s.older,
+            s.gaps,
+            s.lost,
+            s.superseded,
+            s.filter_invalid,
+            s.reanchors
         );
     }
     println!("log: {}", log_path.display());

@@ -92,7 +92,17 @@ fn start_up_then_cycles(read: &'static str) {
             [0x30, 0xC0, 0x10],
             "GoToConfig, SetOutputConfiguration, GoToMeasurement"
         );
-        assert_eq!(imu.config, [(0x1020, 0xFFFF), (0x2030, 100), (0x8020, 100)]);
+        // the packet counter, SampleTimeFine, orientation, rate of turn, StatusWord
+        assert_eq!(
+            imu.config,
+            [
+                (0x1020, 0xFFFF),
+                (0x1060, 0xFFFF),
+                (0x2030, 100),
+                (0x8020, 100),
+                (0xE020, 0xFFFF)
+            ]
+        );
     }
     let text = lines.lock().unwrap().join("\n");
     assert!(text.contains("not a USB-serial adapter"), "{text}");

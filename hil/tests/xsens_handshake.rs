@@ -45,6 +45,8 @@ struct SimDevice {
     received: Vec<u8>,
     /// Emit the Euler item only every `euler_every` packets.
     euler_every: u16,
+    /// Outputs taken into the configuration but never sent.
+    never_sent: Vec<u16>,
 }
 
 impl SimDevice {
@@ -60,6 +62,7 @@ impl SimDevice {
             alter_echo: false,
             received: Vec::new(),
             euler_every: 1,
+            never_sent: Vec::new(),
         }
     }
 
@@ -110,6 +113,9 @@ impl SimDevice {
         self.counter = self.counter.wrapping_add(1);
         let mut w = MtData2Writer::new();
         for o in &self.outputs {
+            if self.never_sent.contains(&o.xdi) {
+                continue;
+            }
             match o.xdi & xdi::TYPE_MASK {
                 xdi::PACKET_COUNTER => {
                     w.u16(o.xdi, self.counter).unwrap();
@@ -118,6 +124,9 @@ impl SimDevice {
                     w.euler_deg(o.xdi, 1.0, -2.0, 3.0).unwrap();
                 }
                 xdi::EULER_ANGLES => {}
+                xdi::SAMPLE_TIME_FINE | xdi::STATUS_WORD => {
+                    w.u32(o.xdi, u32::from(self.counter) * 100).unwrap();
+                }
                 _ => {
                     let n = 3 * Precision::of(o.xdi).size();
                     w.item(o.xdi, &vec![0u8; n]).unwrap();
@@ -194,6 +203,67 @@ fn configure_then_check_stream() {
     assert_eq!(hs.poll(), Step::Done(outcome));
     hs.on_frame(&messages::error_message(ErrorCode::DeviceError).frame());
     assert_eq!(hs.poll(), Step::Done(outcome));
+}
+
+/// The runner's configuration: the stamps with every packet, the orientation and the rate.
+fn stamped_outputs() -> Vec<OutputConfig> {
+    let every = |xdi| OutputConfig {
+        xdi,
+        frequency: 0xFFFF,
+    };
+    let mut o = vec![every(xdi::PACKET_COUNTER), every(xdi::SAMPLE_TIME_FINE)];
+    o.extend_from_slice(&outputs()[1..]);
+    o.push(every(xdi::STATUS_WORD));
+    o
+}
+
+const CHECKED: [u16; 3] = [xdi::PACKET_COUNTER, xdi::EULER_ANGLES, xdi::RATE_OF_TURN];
+
+#[test]
+fn configure_checking_waits_for_its_list_only() {
+    // a device that takes SampleTimeFine and the StatusWord into its configuration but never
+    // sends them
+    let mut dev = SimDevice::new(true, outputs());
+    dev.never_sent = vec![xdi::SAMPLE_TIME_FINE, xdi::STATUS_WORD];
+    let mut hs = Handshake::configure_checking(&stamped_outputs(), &CHECKED, TIMING).unwrap();
+    let (r, _) = run(&mut hs, &mut dev, 500, &mut Vec::new, usize::MAX);
+    assert_eq!(
+        r,
+        Ok(Outcome::Configured {
+            packets: 1,
+            echo_matched: true
+        })
+    );
+    assert_eq!(dev.outputs, stamped_outputs());
+    assert_eq!(hs.required().as_slice(), CHECKED);
+
+    // the plain configure waits for every output and names the two missing
+    let mut dev = SimDevice::new(true, outputs());
+    dev.never_sent = vec![xdi::SAMPLE_TIME_FINE, xdi::STATUS_WORD];
+    let mut hs = Handshake::configure(&stamped_outputs(), TIMING).unwrap();
+    let (r, _) = run(&mut hs, &mut dev, 500, &mut Vec::new, usize::MAX);
+    match r {
+        Err(HandshakeError::Timeout {
+            stage: Stage::Verify,
+            missing,
+        }) => assert_eq!(
+            missing.as_slice(),
+            [xdi::SAMPLE_TIME_FINE, xdi::STATUS_WORD]
+        ),
+        other => panic!("{other:?}"),
+    }
+
+    // a device that sends them: configured, and no packet failed to parse
+    let mut dev = SimDevice::new(true, outputs());
+    let mut hs = Handshake::configure_checking(&stamped_outputs(), &CHECKED, TIMING).unwrap();
+    let (r, _) = run(&mut hs, &mut dev, 500, &mut Vec::new, usize::MAX);
+    assert!(r.is_ok(), "{r:?}");
+    assert_eq!(hs.bad_packets(), 0);
+
+    assert_eq!(
+        Handshake::configure_checking(&stamped_outputs(), &[], TIMING).unwrap_err(),
+        SetupError::NoOutputs
+    );
 }
 
 /// Line noise: up to `max_len` bytes per tick from a xorshift generator, one in four a 0xFA or a

@@ -2,10 +2,26 @@
 //! loop with a deadline, and the per-cycle drain.
 //!
 //! Per cycle the port is drained without waiting (what the kernel has queued, no more) through
-//! the streaming decoder; every MTData2 packet that carries what is mapped (the pitch, the pitch
-//! rate) becomes the latest sample, stamped with the time it was read. The loop never waits on
-//! the IMU: it takes the latest sample, and a sample older than `imu.max_age_ms` is a fault
-//! naming the port.
+//! the streaming decoder. Every MTData2 packet goes through the freshness monitor
+//! ([`Freshness`]), which refuses repeats, packets older than the newest one, and packets whose
+//! StatusWord says the orientation filter is not valid, and counts the gaps in the packet
+//! counter. A packet it takes that carries what is mapped (the pitch, the pitch rate) becomes
+//! the latest sample. Of a burst of queued packets the newest is the sample, and the older ones
+//! are passed over.
+//!
+//! A sample's time ([`Sample::at`]) is when it was taken, on the host clock: its SampleTimeFine
+//! mapped through the offset the monitor estimates from the arrivals. So a sample that waited
+//! in a queue during a stall shows its true age when it arrives. Without SampleTimeFine in the
+//! stream it is the time the packet was read, and the start-up line says so.
+//!
+//! The loop never waits on the IMU: it takes the latest sample, and a sample older than
+//! `imu.max_age_ms` is a fault naming the port. Filter-invalid packets are not used, so a
+//! filter that stays invalid makes the latest valid sample too old: that fault says the filter
+//! is not valid.
+//!
+//! With `imu.setup = "configure"` the output configuration asks for the packet counter,
+//! SampleTimeFine, the orientation, the rate of turn and the StatusWord. With `"verify"` the
+//! monitor uses whichever of the three stamps the stream carries.
 //!
 //! [`Imu`] is the testbed's [`AttitudeSensor`]: [`Imu::bring_up`], [`Imu::watch`] and
 //! [`Imu::read`].
@@ -14,6 +30,7 @@ use std::time::{Duration, Instant};
 
 use crate::config::{ImuConfig, ImuSetup};
 use crate::cycle::Fault;
+use crate::xsens::freshness::{Freshness, Stamp, Verdict};
 use crate::xsens::handshake::{Handshake, Step, Timing};
 use crate::xsens::messages::{mid, OutputConfig, FREQ_EVERY_PACKET};
 use crate::xsens::mtdata2::{self, xdi, XdiList};
@@ -37,6 +54,20 @@ pub struct ImuStats {
     pub incomplete: u64,
     /// MTData2 payloads that did not parse.
     pub bad_packets: u64,
+    /// Packets refused: the same packet counter or SampleTimeFine as the newest before them.
+    pub repeats: u64,
+    /// Packets refused: a packet counter or SampleTimeFine behind the newest before them.
+    pub older: u64,
+    /// Packet-counter jumps of more than one.
+    pub gaps: u64,
+    /// Packets missing in those jumps.
+    pub lost: u64,
+    /// Packets refused: the StatusWord's Filter Valid bit was clear.
+    pub filter_invalid: u64,
+    /// Samples passed over for a newer one read in the same drain (a burst's older samples).
+    pub superseded: u64,
+    /// Times the SampleTimeFine offset started afresh after the device's clock stood still.
+    pub reanchors: u64,
 }
 
 /// The IMU on its port.
@@ -57,42 +88,69 @@ pub struct Imu {
     latest: Option<Sample>,
     seen: XdiList,
     stats: ImuStats,
+    freshness: Freshness,
+    /// The stamps of the latest sample's packet.
+    stamp: Stamp,
+    /// The host-clock origin of the monitor's nanoseconds.
+    epoch: Instant,
 }
 
-/// Takes one MTData2 payload: the sample, the counters, the XDIs seen.
-#[allow(clippy::too_many_arguments)]
-fn take_packet(
-    payload: &[u8],
-    now: Instant,
-    mounting: &Mounting,
+/// Nanoseconds from `epoch` to `t` (0 before it).
+fn ns_since(epoch: Instant, t: Instant) -> u64 {
+    u64::try_from(t.saturating_duration_since(epoch).as_nanos()).unwrap_or(u64::MAX)
+}
+
+/// Milliseconds of `d`, for a message.
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// What one drain hands each packet.
+struct Drain<'a> {
+    arrival: Instant,
+    epoch: Instant,
+    mounting: &'a Mounting,
     need: (bool, bool),
-    latest: &mut Option<Sample>,
-    seen: &mut XdiList,
-    stats: &mut ImuStats,
-) {
+    freshness: &'a mut Freshness,
+    latest: &'a mut Option<Sample>,
+    stamp: &'a mut Stamp,
+    seen: &'a mut XdiList,
+    stats: &'a mut ImuStats,
+    taken: u64,
+}
+
+/// Takes one MTData2 payload: the counters, the XDIs seen, the monitor's verdict, the sample.
+fn take_packet(payload: &[u8], d: &mut Drain<'_>) {
     let packet = match mtdata2::parse(payload) {
         Ok(p) => p,
         Err(_) => {
-            stats.bad_packets += 1;
+            d.stats.bad_packets += 1;
             return;
         }
     };
-    stats.packets += 1;
+    d.stats.packets += 1;
     for &x in packet.xdis.as_slice() {
-        seen.insert(x);
+        d.seen.insert(x);
     }
-    let bp = mounting.body_pitch(&packet);
-    let (need_pitch, need_rate) = need;
+    let stamp = Stamp::of(&packet);
+    let taken = match d.freshness.on_packet(stamp, ns_since(d.epoch, d.arrival)) {
+        Verdict::Taken(t) => t,
+        Verdict::Refused(_) => return,
+    };
+    let bp = d.mounting.body_pitch(&packet);
+    let (need_pitch, need_rate) = d.need;
     if (need_pitch && bp.pitch.is_none()) || (need_rate && bp.pitch_rate.is_none()) {
-        stats.incomplete += 1;
+        d.stats.incomplete += 1;
         return;
     }
-    stats.samples += 1;
-    *latest = Some(Sample {
+    d.stats.samples += 1;
+    d.taken += 1;
+    *d.stamp = stamp;
+    *d.latest = Some(Sample {
         pitch: bp.pitch.unwrap_or(0.0),
         pitch_rate: bp.pitch_rate.unwrap_or(0.0),
         counter: packet.packet_counter,
-        at: now,
+        at: d.epoch + Duration::from_nanos(taken.at_ns),
     });
 }
 
@@ -117,6 +175,9 @@ impl Imu {
             latest: None,
             seen: XdiList::new(),
             stats: ImuStats::default(),
+            freshness: Freshness::new(),
+            stamp: Stamp::default(),
+            epoch: Instant::now(),
         }
     }
 
@@ -127,7 +188,21 @@ impl Imu {
 
     /// The counters.
     pub fn stats(&self) -> ImuStats {
-        self.stats
+        let f = self.freshness.stats();
+        ImuStats {
+            repeats: f.repeats,
+            older: f.older,
+            gaps: f.gaps,
+            lost: f.lost,
+            filter_invalid: f.filter_invalid,
+            reanchors: f.reanchors,
+            ..self.stats
+        }
+    }
+
+    /// The freshness monitor (its offset estimate, its state since the latest sample).
+    pub fn freshness(&self) -> &Freshness {
+        &self.freshness
     }
 
     /// Frames with a bad checksum so far.
@@ -135,15 +210,29 @@ impl Imu {
         self.decoder.stats().bad_checksum
     }
 
-    /// The latest sample.
+    /// The latest sample; its `at` is when it was taken, on the host clock (see the module
+    /// documentation).
     pub fn latest(&self) -> Option<Sample> {
         self.latest
     }
 
     /// Reads what is queued, without waiting, through the decoder (and `hs`, during the
-    /// start-up); returns the frames decoded.
-    fn pump(&mut self, mut hs: Option<&mut Handshake>, now: Instant) -> Result<u64, Fault> {
+    /// start-up) and the freshness monitor; returns the frames decoded. The bytes of one read
+    /// arrived before it returned: the time then is their arrival for the monitor.
+    fn pump(&mut self, mut hs: Option<&mut Handshake>) -> Result<u64, Fault> {
         let before = self.stats.frames;
+        let mut drain = Drain {
+            arrival: self.epoch,
+            epoch: self.epoch,
+            mounting: &self.mounting,
+            need: (self.need_pitch, self.need_rate),
+            freshness: &mut self.freshness,
+            latest: &mut self.latest,
+            stamp: &mut self.stamp,
+            seen: &mut self.seen,
+            stats: &mut self.stats,
+            taken: 0,
+        };
         // bounded: a babbling port cannot hold the cycle
         for _ in 0..8 {
             let n = self
@@ -153,20 +242,14 @@ impl Imu {
             if n == 0 {
                 break;
             }
-            let need = (self.need_pitch, self.need_rate);
-            let (mounting, latest, seen, stats) = (
-                &self.mounting,
-                &mut self.latest,
-                &mut self.seen,
-                &mut self.stats,
-            );
+            drain.arrival = Instant::now();
             self.decoder.feed(&self.rx[..n], |frame| {
-                stats.frames += 1;
+                drain.stats.frames += 1;
                 if let Some(h) = hs.as_deref_mut() {
                     h.on_frame(&frame);
                 }
                 if frame.mid == mid::MTDATA2 {
-                    take_packet(frame.payload, now, mounting, need, latest, seen, stats);
+                    take_packet(frame.payload, &mut drain);
                 }
             });
             // a short read took all that was queued: no second read(2) to hear EAGAIN
@@ -174,26 +257,44 @@ impl Imu {
                 break;
             }
         }
+        drain.stats.superseded += drain.taken.saturating_sub(1);
         Ok(self.stats.frames - before)
     }
 
     /// The per-cycle drain; then the latest sample, or a fault if it is older than
-    /// `imu.max_age_ms` (or there is none).
+    /// `imu.max_age_ms` (or there is none). The age is the time since the sample was taken
+    /// ([`Sample::at`]).
     pub fn read(&mut self) -> Result<Sample, Fault> {
+        self.pump(None)?;
         let now = Instant::now();
-        self.pump(None, now)?;
         match self.latest {
             Some(s) if now.saturating_duration_since(s.at) <= self.max_age => Ok(s),
-            Some(s) => Err(Fault::new(
-                self.label.clone(),
-                format!(
-                    "no sample for {:.0} ms (limit imu.max_age_ms = {:.0})",
-                    now.saturating_duration_since(s.at).as_secs_f64() * 1e3,
-                    self.max_age.as_secs_f64() * 1e3
-                ),
-            )),
+            Some(s) => Err(self.stale_fault(now.saturating_duration_since(s.at), now)),
             None => Err(Fault::new(self.label.clone(), "no sample yet")),
         }
+    }
+
+    /// The fault of a latest sample `age` old at `now`: why there is no newer one, when the
+    /// monitor knows.
+    fn stale_fault(&self, age: Duration, now: Instant) -> Fault {
+        let limit = format!("(limit imu.max_age_ms = {:.0})", ms(self.max_age));
+        let what = if let Some(since) = self.freshness.invalid_since_ns() {
+            let invalid = now.saturating_duration_since(self.epoch + Duration::from_nanos(since));
+            format!(
+                "the orientation filter is not valid (StatusWord bit 1 clear) for {:.0} ms; the latest valid sample is {:.0} ms old {limit}",
+                ms(invalid),
+                ms(age)
+            )
+        } else if self.freshness.refused_since_taken() > 0 {
+            format!(
+                "no sample for {:.0} ms: the {} packets since repeated the latest or were older than it {limit}",
+                ms(age),
+                self.freshness.refused_since_taken()
+            )
+        } else {
+            format!("no sample for {:.0} ms {limit}", ms(age))
+        };
+        Fault::new(self.label.clone(), what)
     }
 
     /// The XDIs the controller needs from the stream.
@@ -211,13 +312,16 @@ impl Imu {
         r
     }
 
-    /// The output configuration written with `imu.setup = "configure"`.
-    pub fn outputs(&self) -> [OutputConfig; 3] {
+    /// The output configuration written with `imu.setup = "configure"`: the packet counter,
+    /// SampleTimeFine, the orientation, the rate of turn, the StatusWord.
+    pub fn outputs(&self) -> [OutputConfig; 5] {
+        let every = |xdi| OutputConfig {
+            xdi,
+            frequency: FREQ_EVERY_PACKET,
+        };
         [
-            OutputConfig {
-                xdi: xdi::PACKET_COUNTER,
-                frequency: FREQ_EVERY_PACKET,
-            },
+            every(xdi::PACKET_COUNTER),
+            every(xdi::SAMPLE_TIME_FINE),
             OutputConfig {
                 xdi: self.orientation_xdi,
                 frequency: self.output_hz,
@@ -226,7 +330,37 @@ impl Imu {
                 xdi: self.rate_xdi,
                 frequency: self.output_hz,
             },
+            every(xdi::STATUS_WORD),
         ]
+    }
+
+    /// What the configured stream is checked for: the packet counter, the orientation and the
+    /// rate of turn. SampleTimeFine and the StatusWord are asked for, and used when they come.
+    pub fn checked_outputs(&self) -> [u16; 3] {
+        [xdi::PACKET_COUNTER, self.orientation_xdi, self.rate_xdi]
+    }
+
+    /// What the monitor uses of the latest sample's stamps, for the start-up line.
+    fn freshness_line(&self) -> String {
+        let s = self.stamp;
+        [
+            if s.counter.is_some() {
+                "repeats and gaps from the packet counter"
+            } else {
+                "no packet counter: repeats and gaps are not detected"
+            },
+            if s.sample_time.is_some() {
+                "ages from SampleTimeFine on the host clock"
+            } else {
+                "no SampleTimeFine: a sample's age is the time since it was read"
+            },
+            if s.status_word.is_some() {
+                "the StatusWord's filter-valid bit honoured"
+            } else {
+                "no StatusWord: the filter-valid bit is not checked"
+            },
+        ]
+        .join(", ")
     }
 
     fn timeout_fault(&self, what: &str) -> Fault {
@@ -234,7 +368,7 @@ impl Imu {
             self.label.clone(),
             format!(
                 "{what} within {:.0} ms (imu.startup_timeout_ms); is it the IMU's port and baud rate ({})?",
-                self.startup_timeout.as_secs_f64() * 1e3,
+                ms(self.startup_timeout),
                 self.port.path().display()
             ),
         )
@@ -252,13 +386,15 @@ impl Imu {
         let outputs = self.outputs();
         let required = self.required();
         let mut hs = match self.setup {
-            ImuSetup::Configure => Handshake::configure(&outputs, timing),
+            ImuSetup::Configure => {
+                Handshake::configure_checking(&outputs, &self.checked_outputs(), timing)
+            }
             ImuSetup::Verify => Handshake::verify(&required, timing),
         }
         .map_err(|e| Fault::new(self.label.clone(), e.to_string()))?;
         let deadline = Instant::now() + self.startup_timeout;
         let outcome = loop {
-            self.pump(Some(&mut hs), Instant::now())?;
+            self.pump(Some(&mut hs))?;
             match hs.poll() {
                 Step::Send(bytes) => self
                     .port
@@ -286,15 +422,27 @@ impl Imu {
             std::thread::sleep(Duration::from_millis(1));
         };
         if matches!(outcome, Outcome::Configured { .. }) {
-            // samples of the configuration before do not count
+            // samples of the configuration before do not count, nor does their clock
             self.latest = None;
+            self.freshness.reset();
         }
+        let invalid_before = self.freshness.stats().filter_invalid;
         while self.latest.is_none() {
-            self.pump(None, Instant::now())?;
+            self.pump(None)?;
             if self.latest.is_some() {
                 break;
             }
             if Instant::now() > deadline {
+                let invalid = self.freshness.stats().filter_invalid - invalid_before;
+                if invalid > 0 {
+                    return Err(Fault::new(
+                        self.label.clone(),
+                        format!(
+                            "no sample with the orientation filter valid within {:.0} ms (imu.startup_timeout_ms): {invalid} packets had StatusWord bit 1 clear",
+                            ms(self.startup_timeout)
+                        ),
+                    ));
+                }
                 return Err(self.timeout_fault("no MTData2 sample with the mapped outputs"));
             }
             std::thread::sleep(Duration::from_millis(1));
@@ -310,7 +458,7 @@ impl Imu {
                 packets,
                 echo_matched,
             } => format!(
-                "configured (GoToConfig, SetOutputConfiguration: packet counter, orientation {:#06x} and rate of turn {:#06x} at {} Hz{}, GoToMeasurement); {packets} packets checked",
+                "configured (GoToConfig, SetOutputConfiguration: packet counter, SampleTimeFine, orientation {:#06x} and rate of turn {:#06x} at {} Hz, StatusWord{}, GoToMeasurement); {packets} packets checked",
                 self.orientation_xdi,
                 self.rate_xdi,
                 self.output_hz,
@@ -326,10 +474,11 @@ impl Imu {
             ),
         };
         Ok(format!(
-            "{}: {what}; first sample: pitch {:+.2} deg, pitch rate {:+.2} deg/s",
+            "{}: {what}; first sample: pitch {:+.2} deg, pitch rate {:+.2} deg/s; {}",
             self.label,
             s.pitch.to_degrees(),
-            s.pitch_rate.to_degrees()
+            s.pitch_rate.to_degrees(),
+            self.freshness_line()
         ))
     }
 
@@ -339,7 +488,7 @@ impl Imu {
         let deadline = Instant::now() + self.startup_timeout;
         let required = self.required();
         loop {
-            self.pump(None, Instant::now())?;
+            self.pump(None)?;
             let all = required.iter().all(|&x| self.seen.contains(x));
             if self.stats.packets >= 3 && all {
                 break;

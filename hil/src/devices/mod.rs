@@ -182,7 +182,9 @@ pub struct Sample {
     pub pitch_rate: f64,
     /// The packet counter, if the packet had one (logged as `imu_counter`).
     pub counter: Option<u16>,
-    /// When it was read (its age is logged as `imu_age_s`).
+    /// When the sample was taken, on the host clock: the IMU's SampleTimeFine mapped through
+    /// the offset estimated from the arrivals ([`crate::xsens::freshness`]), or, without
+    /// SampleTimeFine, when it was read (its age is logged as `imu_age_s`).
     pub at: Instant,
 }
 

@@ -237,7 +237,7 @@ fn hex(b: &[u8]) -> String {
     b.iter().map(|x| format!("{x:02x}")).collect()
 }
 
-/// Parses [`hex`]'s output.
+/// Parses the guardian's `--packet` argument (two lower-case hex digits a byte).
 pub fn unhex(s: &str) -> Option<Vec<u8>> {
     if !s.len().is_multiple_of(2) {
         return None;

@@ -5,7 +5,8 @@
 //! - **configure** ([`Handshake::configure`]): GoToConfig → SetOutputConfiguration →
 //!   GoToMeasurement, each awaiting its acknowledge (MID + 1, \[UM\] §5.3.2), exactly the sequence
 //!   of the example in \[LL-ex\]; then the MTData2 stream is checked to carry every configured
-//!   XDI. Outcome [`Outcome::Configured`].
+//!   XDI ([`Handshake::configure_checking`]: every XDI of a list, the other outputs optional).
+//!   Outcome [`Outcome::Configured`].
 //! - **verify** ([`Handshake::verify`]): nothing is sent; the device keeps the configuration it
 //!   stored, and the handshake only checks that the incoming MTData2 stream carries every XDI
 //!   the runner's config maps (e.g. 0x1020 packet counter, 0x2030 Euler angles, 0x8020 rate of
@@ -239,6 +240,22 @@ impl Handshake {
             hs.required.insert(o.xdi);
         }
         hs.send_request = true;
+        Ok(hs)
+    }
+
+    /// Writes `outputs` to the device, then checks the stream carries every XDI of `required`.
+    /// The outputs not in `required` are asked for but may be missing from the stream.
+    pub fn configure_checking(
+        outputs: &[OutputConfig],
+        required: &[u16],
+        timing: Timing,
+    ) -> Result<Self, SetupError> {
+        check_count(required.len())?;
+        let mut hs = Self::configure(outputs, timing)?;
+        hs.required = XdiList::new();
+        for &x in required {
+            hs.required.insert(x);
+        }
         Ok(hs)
     }
 

@@ -16,6 +16,8 @@
 //!   pitch rate, for a configurable mounting.
 //! - [`handshake`]: the start-up sequence as a tick-driven state machine ("configured" or
 //!   "verified").
+//! - [`freshness`]: how fresh a sample is, from its packet counter, SampleTimeFine and status
+//!   word: repeats and gaps, the sample's time on the host clock, the filter-valid bit.
 //!
 //! # Sources
 //!
@@ -27,9 +29,9 @@
 //! - **\[LL-ex\]** Xsens/Movella online MTi documentation, *MT low level communication protocol
 //!   example* (mtidocs.movella.com/mt-low-level-communication-protocol-example): a host–MTi-G-710
 //!   session byte by byte, the source of most golden vectors in `hil/tests/xsens_golden.rs`.
-//! - **\[UM\]** Xsens, *MTi User Manual*, document MT0605P revision E: §5.3.1 message structure,
-//!   §5.3.2 message usage (acknowledge = MID + 1, the ReqDID example), §5.3.3 MTData2, §5.7.1
-//!   big-endian binary data.
+//! - **\[UM\]** Xsens, *MTi User Manual*, document MT0605P revision E: §4.13 status byte and
+//!   status word, §5.3.1 message structure, §5.3.2 message usage (acknowledge = MID + 1, the
+//!   ReqDID example), §5.3.3 MTData2, §5.7.1 big-endian binary data.
 //! - **\[RM\]** Xsens, *MTi Family Reference Manual*, document MT1600P revision 2019.A, §4.2.3
 //!   orientation data (ENU default, Z-Y'-X'' Euler sequence, right-handed rotations).
 //! - **\[FMT\]** Fairchild, *FMT1000-series data sheet* rev. 1.0 (an Xsens-made module speaking the
@@ -42,6 +44,7 @@
 
 pub mod decoder;
 pub mod frame;
+pub mod freshness;
 pub mod handshake;
 pub mod mapping;
 pub mod messages;
@@ -49,6 +52,7 @@ pub mod mtdata2;
 
 pub use decoder::{Decoder, DecoderStats};
 pub use frame::{Frame, FrameBuf};
+pub use freshness::{Freshness, FreshnessStats, Refusal, Stamp, Taken, TimeSource, Verdict};
 pub use handshake::{Handshake, HandshakeError, Outcome, Stage, Step, Timing};
 pub use mapping::{BodyPitch, Mounting, SensorAxis};
 pub use messages::{ErrorCode, Message, OutputConfig};

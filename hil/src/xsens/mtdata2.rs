@@ -270,7 +270,7 @@ impl Vec3 {
 pub mod status {
     /// Self test passed.
     pub const SELF_TEST: u32 = 1 << 0;
-    /// The orientation filter's output is valid.
+    /// The orientation filter's output is valid (\[UM\] §4.13 "Filter Valid").
     pub const FILTER_VALID: u32 = 1 << 1;
 }
 
