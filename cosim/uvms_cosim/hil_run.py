@@ -98,8 +98,8 @@ def twin_config(path, rate_hz: float, target_dir: str,
         assert f"duration_s = {duration:.1f} " in out, "twin.toml changed shape"
     if rate_hz > 250:
         # a hiccup of a few ms on this shared machine is several periods at 1 kHz
-        out = (out.replace("\nmax_late_periods = 3 ", "\nmax_late_periods = 20 ")
-               .replace("\nmax_overruns = 5 ", "\nmax_overruns = 20 "))
+        out = (out.replace("\nmax_late_periods = 10 ", "\nmax_late_periods = 20 ")
+               .replace("\nmax_overruns = 10 ", "\nmax_overruns = 20 "))
         assert "max_late_periods = 20 " in out, "twin.toml changed shape"
         out = (out.replace("\ntimeout_ms = 4.0 ", f"\ntimeout_ms = {0.8e3 / rate_hz:.2f} ")
                .replace("\nbaud = 1000000 ", "\nbaud = 4000000 ")

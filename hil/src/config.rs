@@ -316,10 +316,11 @@ pub struct SafetyConfig {
     /// on its own. Armed after Torque Enable. Default 100.
     pub bus_watchdog_ms: BusWatchdogMs,
     /// The most periods one FMU step may cover: a cycle that starts later than that after
-    /// the previous one is a fault, and the step is not taken. Default 3.
+    /// the previous one is a fault, and the step is not taken. Default 10 (50 ms at 200 Hz: a
+    /// desktop's scheduling hiccup of 20 ms passes, a stall does not).
     pub max_late_periods: AtLeastOne,
     /// This many cycles in a row that end after the next deadline (overruns) is a fault.
-    /// Default 5.
+    /// Default 10.
     pub max_overruns: AtLeastOne,
     /// The farthest the FMU's first command may be from the measured start position, per
     /// joint \[rad\]. Default 0.05.
@@ -348,8 +349,8 @@ impl Default for SafetyConfig {
             hold_s: NonNegative(3.0),
             stall_ms: Positive::known(100.0),
             bus_watchdog_ms: BusWatchdogMs(100),
-            max_late_periods: AtLeastOne(3),
-            max_overruns: AtLeastOne(5),
+            max_late_periods: AtLeastOne(10),
+            max_overruns: AtLeastOne(10),
             max_start_error: Positive::known(0.05),
             max_speed: Positive::known(2.0),
             max_accel: Positive::known(20.0),

@@ -126,7 +126,8 @@ impl Pty {
     }
 }
 
-fn wait_readable(fd: RawFd, ms: i32) -> bool {
+/// (shared with the other test support modules)
+pub fn wait_readable(fd: RawFd, ms: i32) -> bool {
     let mut p = libc::pollfd {
         fd,
         events: libc::POLLIN,
@@ -137,7 +138,8 @@ fn wait_readable(fd: RawFd, ms: i32) -> bool {
     r > 0 && p.revents & libc::POLLIN != 0
 }
 
-fn read_fd(fd: RawFd, buf: &mut [u8]) -> usize {
+/// (shared with the other test support modules)
+pub fn read_fd(fd: RawFd, buf: &mut [u8]) -> usize {
     // SAFETY: read writes at most buf.len() bytes into the buffer we own.
     let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
     if n > 0 {
@@ -147,7 +149,8 @@ fn read_fd(fd: RawFd, buf: &mut [u8]) -> usize {
     }
 }
 
-fn write_fd(fd: RawFd, mut bytes: &[u8]) {
+/// (shared with the other test support modules)
+pub fn write_fd(fd: RawFd, mut bytes: &[u8]) {
     while !bytes.is_empty() {
         // SAFETY: write reads at most bytes.len() bytes from the slice.
         let n = unsafe { libc::write(fd, bytes.as_ptr().cast(), bytes.len()) };

@@ -7,9 +7,8 @@
 #![allow(dead_code)]
 
 use std::collections::VecDeque;
-use std::io;
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
-use std::path::{Path, PathBuf};
+use std::os::fd::{AsRawFd, RawFd};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -20,91 +19,8 @@ use uvms_hil::xsens::messages::{self, mid};
 use uvms_hil::xsens::mtdata2::{status, xdi, MtData2Writer};
 use uvms_hil::xsens::Decoder;
 
-/// A pseudo-terminal: the master end for the fake, the slave's path for the runner.
-pub struct Pty {
-    /// The master end.
-    pub master: OwnedFd,
-    /// Held open so that the master never sees a hang-up between the runner's opens.
-    slave: OwnedFd,
-    /// The slave's path (`/dev/pts/N`).
-    pub path: PathBuf,
-}
-
-impl Pty {
-    /// openpty(3), the slave in raw mode.
-    pub fn open() -> Pty {
-        let mut master: libc::c_int = -1;
-        let mut slave: libc::c_int = -1;
-        // SAFETY: openpty writes two descriptors into the ints we own; the name, termios and
-        // winsize pointers may be NULL.
-        let r = unsafe {
-            libc::openpty(
-                &mut master,
-                &mut slave,
-                std::ptr::null_mut(),
-                std::ptr::null(),
-                std::ptr::null(),
-            )
-        };
-        assert_eq!(r, 0, "openpty: {}", io::Error::last_os_error());
-        // SAFETY: both descriptors were just returned by openpty and are owned by nobody else.
-        let (master, slave) =
-            unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
-        let mut name = [0 as libc::c_char; 128];
-        // SAFETY: ptsname_r writes a NUL-terminated name into the buffer of the given length.
-        let r = unsafe { libc::ptsname_r(master.as_raw_fd(), name.as_mut_ptr(), name.len()) };
-        assert_eq!(r, 0, "ptsname_r");
-        // SAFETY: ptsname_r succeeded, so `name` holds a NUL-terminated string.
-        let path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
-            .to_string_lossy()
-            .into_owned();
-        // SAFETY: a zeroed termios is a valid out-parameter; tcgetattr fills it, cfmakeraw and
-        // tcsetattr read and change the struct we own, for the descriptor we own.
-        unsafe {
-            let mut t: libc::termios = std::mem::zeroed();
-            assert_eq!(libc::tcgetattr(slave.as_raw_fd(), &mut t), 0);
-            libc::cfmakeraw(&mut t);
-            assert_eq!(libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t), 0);
-        }
-        Pty {
-            master,
-            slave,
-            path: PathBuf::from(path),
-        }
-    }
-}
-
-fn wait_readable(fd: RawFd, ms: i32) -> bool {
-    let mut p = libc::pollfd {
-        fd,
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    // SAFETY: poll reads and writes the one pollfd we own.
-    let r = unsafe { libc::poll(&mut p, 1, ms) };
-    r > 0 && p.revents & libc::POLLIN != 0
-}
-
-fn read_fd(fd: RawFd, buf: &mut [u8]) -> usize {
-    // SAFETY: read writes at most buf.len() bytes into the buffer we own.
-    let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
-    if n > 0 {
-        n as usize
-    } else {
-        0
-    }
-}
-
-fn write_fd(fd: RawFd, mut bytes: &[u8]) {
-    while !bytes.is_empty() {
-        // SAFETY: write reads at most bytes.len() bytes from the slice.
-        let n = unsafe { libc::write(fd, bytes.as_ptr().cast(), bytes.len()) };
-        if n <= 0 {
-            return;
-        }
-        bytes = &bytes[n as usize..];
-    }
-}
+pub use crate::devices_support::Pty;
+use crate::devices_support::{read_fd, wait_readable, write_fd};
 
 /// One sample the fake made.
 #[derive(Clone, Copy, Debug, PartialEq)]
