@@ -94,6 +94,16 @@ pub trait Devices {
     /// The safe stop after a fault, or the orderly stop; an error when it could not be
     /// carried out or confirmed.
     fn stop(&mut self, plan: StopPlan) -> Result<(), Fault>;
+    /// What [`stop`](Devices::stop) does with `plan`, in words, for the summary.
+    fn stop_words(&self, plan: &StopPlan) -> String {
+        match (plan.how, plan.bus_usable) {
+            (_, false) => "torque off attempted (the bus failed)".to_string(),
+            (OnFault::Hold, true) => {
+                format!("held the last goals {} s, then torque off", plan.hold_s)
+            }
+            (OnFault::TorqueOff, true) => "torque off".to_string(),
+        }
+    }
     /// Names of extra logged values (e.g. the SIL plant's truth).
     fn extra_names(&self) -> Vec<String> {
         Vec::new()
@@ -230,12 +240,13 @@ pub fn run<D: Devices>(
     }
 
     let mut late = LateMonitor::new(safety.max_late_periods.get(), safety.max_overruns.get());
+    // from the first goals, the ones `enable` sent (within max_start_error of the arm)
     let mut limiter = MotionLimiter::new(
         n,
         safety.max_speed.get(),
         safety.max_accel.get(),
         safety.on_limit,
-        &reading.q[..n],
+        &cmd.q[..n],
     );
     let mut tracking = TrackingMonitor::new(
         n,
@@ -467,11 +478,7 @@ pub fn run<D: Devices>(
         },
         _ => exit_plan(safety.on_exit),
     };
-    summary.stop_did = match (plan.how, plan.bus_usable) {
-        (_, false) => "torque off attempted (the bus failed)".to_string(),
-        (OnFault::Hold, true) => format!("held the last goals {} s, then torque off", plan.hold_s),
-        (OnFault::TorqueOff, true) => "torque off".to_string(),
-    };
+    summary.stop_did = devices.stop_words(&plan);
     summary.stop_error = devices.stop(plan).err();
     emergency::disarm();
     controller.terminate();

@@ -163,6 +163,10 @@ impl Devices for SilPlant {
         Ok(())
     }
 
+    fn stop_words(&self, _plan: &StopPlan) -> String {
+        "the plant FMU terminated (SIL: no servos)".to_string()
+    }
+
     fn stop(&mut self, _plan: StopPlan) -> Result<(), Fault> {
         let _ = self.instance.terminate();
         Ok(())

@@ -123,7 +123,7 @@ pub struct MotionLimiter {
 }
 
 impl MotionLimiter {
-    /// The limiter for `n` joints, starting at rest at `start` (the measured positions).
+    /// The limiter for `n` joints, starting at rest at `start` (the first goals sent).
     pub fn new(
         n: usize,
         max_speed: f64,
