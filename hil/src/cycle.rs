@@ -232,6 +232,8 @@ pub fn run<D: Devices>(
             return Err(f);
         }
     };
+    // the log grows ahead of the loop, in a thread of its own (a run without a duration)
+    let _grower = log.spawn_grower();
     if let Err(f) = devices.enable(&cmd) {
         let _ = devices.stop(exit_plan(OnFault::TorqueOff));
         log.discard();
@@ -282,6 +284,7 @@ pub fn run<D: Devices>(
         user_sys: (0.0, 0.0),
         log: (0, 0.0),
         log_error: None,
+        log_grown_in_loop: 0,
     };
     let usage0 = thread_usage();
     let start_wall = Instant::now();
@@ -500,6 +503,7 @@ pub fn run<D: Devices>(
     // the log: the binary file truncated to its records, then the CSV written from it
     let t_log = Instant::now();
     summary.log.0 = log.records();
+    summary.log_grown_in_loop = log.grown_in_loop();
     if log.records() >= 200_000 {
         // (about 0.4 s a 100 000 records of 40 columns) say why the exit waits
         eprintln!(

@@ -27,16 +27,21 @@
 //!
 //! The file's blocks are allocated before they are mapped (`posix_fallocate`): a full disk is
 //! then an error at start-up or at a growth (a fault, and the safe stop), never a SIGBUS on a
-//! store. The file grows by doubling (`ftruncate`, `posix_fallocate` and a new mapping); with a
-//! known duration it is sized once, at start-up, so the loop never grows it. A growth is a rare stall of the loop
-//! (at 1 kHz and 40 columns, the first after 2^k minutes), and counts as an overrun if it
-//! makes one.
+//! store. With a known duration the file is sized once, at start-up. Without one it grows by
+//! doubling, ahead of the loop: the mapping sits at the start of a large reserved range of
+//! address space (`PROT_NONE`), so a growth maps the file's new part right after the old one
+//! (`MAP_FIXED`) and the records never move; a thread of its own ([`CycleLog::spawn_grower`])
+//! does it (`ftruncate`, `posix_fallocate`, `mmap`, and with `mlockall` the page faults) when
+//! the log is three quarters full. Only if that thread has not kept up does the loop grow the
+//! file itself, counted ([`CycleLog::grown_in_loop`]).
 
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufWriter, Read, Write};
 use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::Duration;
 
 const MAGIC: &[u8; 8] = b"UVMSCLG1";
 /// Records a log without a known length starts with (about a minute at 1 kHz).
@@ -46,12 +51,21 @@ const DEFAULT_CAPACITY: u64 = 65_536;
 /// locked and populated when it is made.)
 const MAX_INITIAL_CAPACITY: u64 = 1 << 20;
 
-/// The file's length for `capacity` records of `columns` values after `data` header bytes, if
-/// it fits in a `u64` and in this machine's address space.
-fn file_len(data: usize, columns: usize, capacity: u64) -> Option<(u64, usize)> {
+/// Page size the file's lengths are multiples of (so that each growth maps at a page boundary).
+const PAGE: u64 = 4096;
+/// Address space reserved for the mapping (the file grows into it without moving): 1 TiB, or
+/// less where the system refuses that much (a finite RLIMIT_MEMLOCK under `mlockall`).
+const RESERVE: usize = 1 << 40;
+
+/// The file's length for at least `capacity` records of `columns` values after `data` header
+/// bytes, rounded up to whole pages, and the records it then holds, if it fits in a `u64` and
+/// in this machine's address space.
+fn file_len(data: usize, columns: usize, capacity: u64) -> Option<(u64, usize, u64)> {
     let record = 8u64.checked_mul(columns as u64 + 1)?;
     let len = record.checked_mul(capacity)?.checked_add(data as u64)?;
-    Some((len, usize::try_from(len).ok()?))
+    let len = len.checked_add(PAGE - 1)? / PAGE * PAGE;
+    let holds = (len - data as u64) / record;
+    Some((len, usize::try_from(len).ok()?, holds))
 }
 
 /// A log error, naming the file.
@@ -115,54 +129,143 @@ fn reserve(file: &File, len: u64) -> io::Result<()> {
     }
 }
 
-/// A mapping of the whole file, read-write and shared (the stores go to the page cache).
+/// The file mapped read-write and shared (the stores go to the page cache) at the start of a
+/// reserved range of address space, so that it can grow in place.
 struct Mapping {
-    ptr: *mut u8,
-    len: usize,
+    base: *mut u8,
+    reserved: usize,
 }
 
+// SAFETY: the mapping is plain memory; the writer stores records only below the published
+// capacity and the grower maps only above it (see CycleLog), so the two threads never touch the
+// same bytes, and the base address never changes.
+unsafe impl Send for Mapping {}
+// SAFETY: as above.
+unsafe impl Sync for Mapping {}
+
 impl Mapping {
+    /// Reserves the address space and maps the file's first `len` bytes at its start.
     fn new(file: &File, len: usize) -> io::Result<Mapping> {
-        // SAFETY: a fresh shared mapping of `len` bytes of a file we opened read-write and
-        // sized to at least `len`; the kernel picks the address; the result is checked.
-        let ptr = unsafe {
+        let mut reserved = RESERVE.max(len);
+        let base = loop {
+            // SAFETY: an anonymous PROT_NONE reservation, no file, the kernel picks the address;
+            // the result is checked.
+            let p = unsafe {
+                libc::mmap(
+                    std::ptr::null_mut(),
+                    reserved,
+                    libc::PROT_NONE,
+                    libc::MAP_PRIVATE | libc::MAP_ANONYMOUS | libc::MAP_NORESERVE,
+                    -1,
+                    0,
+                )
+            };
+            if p != libc::MAP_FAILED {
+                break p.cast::<u8>();
+            }
+            if reserved <= len {
+                return Err(io::Error::last_os_error());
+            }
+            reserved = (reserved / 16).max(len);
+        };
+        let m = Mapping { base, reserved };
+        m.map(file, 0, len)?;
+        Ok(m)
+    }
+
+    /// Maps the file's bytes `from .. to` (page multiples, inside the reservation) at the same
+    /// offsets from the base.
+    fn map(&self, file: &File, from: usize, to: usize) -> io::Result<()> {
+        if to > self.reserved {
+            return Err(io::Error::other(
+                "the log outgrew its reserved address space",
+            ));
+        }
+        let offset = libc::off_t::try_from(from)
+            .map_err(|_| io::Error::from(io::ErrorKind::InvalidInput))?;
+        // SAFETY: `from .. to` lies inside our reservation (checked), page-aligned (every length
+        // is a page multiple); MAP_FIXED replaces only reserved PROT_NONE pages, never a page
+        // the writer uses (it stores below `from`); the file is at least `to` bytes long.
+        let p = unsafe {
             libc::mmap(
-                std::ptr::null_mut(),
-                len,
+                self.base.add(from).cast(),
+                to - from,
                 libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_SHARED,
+                libc::MAP_SHARED | libc::MAP_FIXED,
                 file.as_raw_fd(),
-                0,
+                offset,
             )
         };
-        if ptr == libc::MAP_FAILED {
+        if p == libc::MAP_FAILED {
             return Err(io::Error::last_os_error());
         }
-        Ok(Mapping {
-            ptr: ptr.cast(),
-            len,
-        })
+        Ok(())
     }
 }
 
 impl Drop for Mapping {
     fn drop(&mut self) {
-        // SAFETY: `ptr`/`len` are the mapping `new` made, unmapped once, here; no reference
-        // into it outlives `self` (the writer hands out none).
-        unsafe { libc::munmap(self.ptr.cast(), self.len) };
+        // SAFETY: `base`/`reserved` are the range `new` reserved (with the file's mappings in
+        // it), unmapped once, here; no reference into it outlives `self`.
+        unsafe { libc::munmap(self.base.cast(), self.reserved) };
     }
 }
 
-/// The writer the loop holds. One record a cycle with [`CycleLog::record`]: no allocation and,
-/// unless the file must grow, no system call.
-pub struct CycleLog {
+/// What the writer and the grower share.
+struct Shared {
     file: File,
     path: PathBuf,
     map: Mapping,
     columns: usize,
     data: usize,
-    capacity: u64,
+    /// Records the mapped file holds (published after each growth).
+    capacity: AtomicU64,
+    /// Bytes of the file mapped (guarded by the mutex for a growth).
+    mapped: Mutex<usize>,
+    /// Set by the writer when the log is three quarters full.
+    want: AtomicBool,
+    /// Set when the writer is done: the grower ends.
+    done: AtomicBool,
+    /// A growth's error, said by the next record that needs the room.
+    error: Mutex<Option<String>>,
+}
+
+impl Shared {
+    /// Doubles the file and maps the new part (the grower's work, or the writer's when the
+    /// grower is late); nothing if another growth already made room for `records`.
+    fn grow(&self, records: u64) -> Result<(), LogError> {
+        let mut mapped = self.mapped.lock().unwrap_or_else(PoisonError::into_inner);
+        let capacity = self.capacity.load(Ordering::Acquire);
+        if records < capacity.saturating_sub(capacity / 4) {
+            return Ok(());
+        }
+        let (len, size, holds) = file_len(self.data, self.columns, capacity.saturating_mul(2))
+            .ok_or_else(|| err(&self.path, "the log cannot grow further on this machine"))?;
+        reserve(&self.file, len).map_err(|e| {
+            err(
+                &self.path,
+                format!("cannot grow the log to {len} bytes: {e}"),
+            )
+        })?;
+        self.map
+            .map(&self.file, *mapped, size)
+            .map_err(|e| err(&self.path, e))?;
+        *mapped = size;
+        self.capacity.store(holds, Ordering::Release);
+        Ok(())
+    }
+}
+
+/// The writer the loop holds. One record a cycle with [`CycleLog::record`]: no allocation and
+/// no system call (unless the grower has not kept up).
+pub struct CycleLog {
+    shared: Arc<Shared>,
     records: u64,
+    /// A copy of the published capacity, refreshed when the records reach it.
+    capacity: u64,
+    grown_in_loop: u64,
+    /// The records the run will have, when known: no growth is asked for below it.
+    expected: Option<u64>,
 }
 
 impl CycleLog {
@@ -204,27 +307,56 @@ impl CycleLog {
         let capacity = expected
             .unwrap_or(DEFAULT_CAPACITY)
             .clamp(1, MAX_INITIAL_CAPACITY);
-        let (len, size) = file_len(data, columns.len(), capacity)
+        let (len, size, holds) = file_len(data, columns.len(), capacity)
             .ok_or_else(|| err(path, "the log's size does not fit this machine"))?;
         reserve(&file, len)
             .map_err(|e| err(path, format!("cannot reserve {len} bytes for the log: {e}")))?;
         let map = Mapping::new(&file, size).map_err(|e| err(path, e))?;
         // SAFETY: the mapping is `len >= h.len()` bytes long and nothing else refers to it.
-        unsafe { std::ptr::copy_nonoverlapping(h.as_ptr(), map.ptr, h.len()) };
+        unsafe { std::ptr::copy_nonoverlapping(h.as_ptr(), map.base, h.len()) };
         Ok(CycleLog {
-            file,
-            path: path.to_path_buf(),
-            map,
-            columns: columns.len(),
-            data,
-            capacity,
+            shared: Arc::new(Shared {
+                file,
+                path: path.to_path_buf(),
+                map,
+                columns: columns.len(),
+                data,
+                capacity: AtomicU64::new(holds),
+                mapped: Mutex::new(size),
+                want: AtomicBool::new(false),
+                done: AtomicBool::new(false),
+                error: Mutex::new(None),
+            }),
             records: 0,
+            capacity: holds,
+            grown_in_loop: 0,
+            expected,
+        })
+    }
+
+    /// A thread with the default scheduler that grows the file ahead of the writer (module
+    /// doc); it ends when the log is finished or discarded.
+    pub fn spawn_grower(&self) -> std::thread::JoinHandle<()> {
+        let shared = self.shared.clone();
+        std::thread::spawn(move || {
+            let p = libc::sched_param { sched_priority: 0 };
+            // SAFETY: pthread_setschedparam on this thread with a valid sched_param.
+            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &p) };
+            while !shared.done.load(Ordering::Acquire) {
+                std::thread::sleep(Duration::from_millis(10));
+                if shared.want.swap(false, Ordering::AcqRel) {
+                    let records = shared.capacity.load(Ordering::Acquire);
+                    if let Err(e) = shared.grow(records.saturating_sub(records / 4)) {
+                        *shared.error.lock().unwrap_or_else(PoisonError::into_inner) = Some(e.what);
+                    }
+                }
+            }
         })
     }
 
     /// The file's path.
     pub fn path(&self) -> &Path {
-        &self.path
+        &self.shared.path
     }
 
     /// Records so far.
@@ -232,67 +364,97 @@ impl CycleLog {
         self.records
     }
 
-    fn grow(&mut self) -> Result<(), LogError> {
-        let capacity = self.capacity.saturating_mul(2);
-        let (len, size) = file_len(self.data, self.columns, capacity)
-            .ok_or_else(|| err(&self.path, "the log cannot grow further on this machine"))?;
-        reserve(&self.file, len).map_err(|e| {
-            err(
-                &self.path,
-                format!("cannot grow the log to {len} bytes: {e}"),
-            )
-        })?;
-        self.map = Mapping::new(&self.file, size).map_err(|e| err(&self.path, e))?;
-        self.capacity = capacity;
-        Ok(())
+    /// Growths the writer had to do itself, inside a cycle, because the grower was late (or
+    /// there was none).
+    pub fn grown_in_loop(&self) -> u64 {
+        self.grown_in_loop
     }
 
     /// Appends one record; `values` must have the log's number of columns.
     pub fn record(&mut self, values: &[f64]) -> Result<(), LogError> {
-        if values.len() != self.columns {
+        let columns = self.shared.columns;
+        if values.len() != columns {
             return Err(err(
-                &self.path,
-                format!(
-                    "a record of {} values for {} columns",
-                    values.len(),
-                    self.columns
-                ),
+                &self.shared.path,
+                format!("a record of {} values for {columns} columns", values.len()),
             ));
         }
         if self.records == self.capacity {
-            self.grow()?;
+            self.capacity = self.shared.capacity.load(Ordering::Acquire);
+            if self.records == self.capacity {
+                if let Some(e) = self
+                    .shared
+                    .error
+                    .lock()
+                    .unwrap_or_else(PoisonError::into_inner)
+                    .take()
+                {
+                    return Err(err(&self.shared.path, e));
+                }
+                self.shared.grow(self.records)?;
+                self.grown_in_loop += 1;
+                self.capacity = self.shared.capacity.load(Ordering::Acquire);
+            }
         }
-        let at = self.data + self.records as usize * 8 * (self.columns + 1);
-        // SAFETY: the record `at .. at + 8 (n + 1)` lies inside the mapping (records <
-        // capacity, and the file and the mapping hold `capacity` records), 8-byte aligned
-        // (mmap returns a page-aligned address, `data` and the record size are multiples of
-        // 8); this writer is the mapping's only user, so no reference aliases the stores.
+        if self.records >= self.capacity - self.capacity / 4
+            && self.expected.is_none_or(|e| e > self.capacity)
+        {
+            self.shared.want.store(true, Ordering::Release);
+        }
+        let at = self.shared.data + self.records as usize * 8 * (columns + 1);
+        // SAFETY: the record `at .. at + 8 (n + 1)` lies inside the mapped file (records <
+        // capacity, which the mapping holds, published with Release after it was mapped),
+        // 8-byte aligned (the base is page-aligned, `data` and the record size are multiples
+        // of 8); this writer is the only one storing below the capacity, so no reference
+        // aliases the stores.
         unsafe {
-            let dst = self.map.ptr.add(at).cast::<u64>();
+            let dst = self.shared.map.base.add(at).cast::<u64>();
             for (i, v) in values.iter().enumerate() {
                 dst.add(i).write(v.to_bits().to_le());
             }
             // the commit word last: a reader never takes a record whose values are not there
-            let commit = &*dst.add(self.columns).cast::<AtomicU64>();
+            let commit = &*dst.add(columns).cast::<AtomicU64>();
             commit.store((self.records + 1).to_le(), Ordering::Release);
         }
         self.records += 1;
         Ok(())
     }
 
+    fn close(self) -> Result<Shared, LogError> {
+        self.shared.done.store(true, Ordering::Release);
+        let mut shared = self.shared;
+        // the grower holds its clone for at most one sleep more
+        loop {
+            match Arc::try_unwrap(shared) {
+                Ok(s) => return Ok(s),
+                Err(again) => {
+                    shared = again;
+                    std::thread::sleep(Duration::from_millis(2));
+                }
+            }
+        }
+    }
+
     /// A start-up that did not go ahead: the file removed (it has no record).
     pub fn discard(self) {
-        let CycleLog { map, path, .. } = self;
-        drop(map);
-        let _ = std::fs::remove_file(path);
+        if let Ok(Shared { map, path, .. }) = self.close() {
+            drop(map);
+            let _ = std::fs::remove_file(path);
+        }
     }
 
     /// The orderly end: the file truncated to its records. Returns the path.
     pub fn finish(self) -> Result<PathBuf, LogError> {
-        let len = self.data as u64 + self.records * 8 * (self.columns as u64 + 1);
-        let CycleLog {
-            file, path, map, ..
-        } = self;
+        let records = self.records;
+        let Shared {
+            file,
+            path,
+            map,
+            data,
+            columns,
+            ..
+        } = self.close()?;
+        let len = data as u64 + records * 8 * (columns as u64 + 1);
         drop(map);
         file.set_len(len).map_err(|e| err(&path, e))?;
         Ok(path)
@@ -499,22 +661,55 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("a.bin");
         let mut log = CycleLog::create(&p, &cols(3), Some(2)).unwrap();
-        for i in 0..5 {
+        for i in 0..300 {
             let i = f64::from(i);
             log.record(&[i, -i * 0.1, f64::NAN]).unwrap();
         }
         assert!(log.record(&[1.0]).is_err());
+        // a known duration of 2 records, passed: no grower, the writer grew it (a page holds
+        // 127 records of 4 words, two pages 255)
+        assert_eq!(log.grown_in_loop(), 2);
         let len_before = std::fs::metadata(&p).unwrap().len();
         log.finish().unwrap();
         let d = read(&p).unwrap();
         assert_eq!(d.columns, cols(3));
-        assert_eq!(d.rows(), 5);
+        assert_eq!(d.rows(), 300);
         assert_eq!(d.row(4)[1], -0.4);
         assert!(d.row(4)[2].is_nan());
-        // truncated to the five records (room for eight was there after two growths)
+        // truncated to the 300 records (room for 511 was there)
         let len = std::fs::metadata(&p).unwrap().len();
         assert!(len < len_before);
-        assert_eq!(len, 16 + 9 + 7 + 5 * 32);
+        assert_eq!(len, 16 + 9 + 7 + 300 * 32);
+    }
+
+    #[test]
+    fn the_grower_keeps_ahead_of_the_writer() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.bin");
+        // no duration: the default capacity, then growth ahead by the grower thread
+        let mut log = CycleLog::create(&p, &cols(2), None).unwrap();
+        let grower = log.spawn_grower();
+        let first = log.capacity;
+        let mut i = 0u64;
+        while i < 3 * first {
+            log.record(&[i as f64, -(i as f64)]).unwrap();
+            i += 1;
+            if i.is_multiple_of(1000) {
+                // a loop's pace, compressed: the grower gets its turn
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+        }
+        assert_eq!(
+            log.grown_in_loop(),
+            0,
+            "the writer never grew the file itself"
+        );
+        assert!(log.capacity >= 4 * first, "{} vs {first}", log.capacity);
+        log.finish().unwrap();
+        grower.join().unwrap();
+        let d = read(&p).unwrap();
+        assert_eq!(d.rows() as u64, 3 * first);
+        assert_eq!(d.row(2 * first as usize + 7)[1], -((2 * first + 7) as f64));
     }
 
     #[test]
@@ -543,7 +738,11 @@ mod tests {
         let p = dir.path().join("a.bin");
         // u64::MAX records would overflow the size: the reservation is capped, the log works
         let mut log = CycleLog::create(&p, &cols(2), Some(u64::MAX)).unwrap();
-        assert_eq!(log.capacity, MAX_INITIAL_CAPACITY);
+        assert!(
+            (MAX_INITIAL_CAPACITY..MAX_INITIAL_CAPACITY + 4096).contains(&log.capacity),
+            "{}",
+            log.capacity
+        );
         log.record(&[1.0, 2.0]).unwrap();
         // a second writer of the same file is refused, and the first one's log is intact
         let e = CycleLog::create(&p, &cols(2), Some(10))

@@ -162,6 +162,8 @@ pub struct Summary {
     pub log: (u64, f64),
     /// Why the CSV was not written, if it was not (the binary log still has the records).
     pub log_error: Option<String>,
+    /// Growths of the binary log the loop did itself (its grower thread was late).
+    pub log_grown_in_loop: u64,
 }
 
 impl Summary {
@@ -270,9 +272,17 @@ impl Summary {
             None => {
                 let _ = writeln!(
                     out,
-                    "log: {} records, the CSV written from the binary log in {:.1} ms after the loop",
+                    "log: {} records, the CSV written from the binary log in {:.1} ms after the loop{}",
                     self.log.0,
-                    self.log.1 * 1e3
+                    self.log.1 * 1e3,
+                    if self.log_grown_in_loop > 0 {
+                        format!(
+                            "; the binary log grew inside a cycle {} times (its grower was late)",
+                            self.log_grown_in_loop
+                        )
+                    } else {
+                        String::new()
+                    }
                 );
             }
             Some(e) => {
