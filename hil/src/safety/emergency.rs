@@ -214,7 +214,7 @@ pub fn install_signal_handlers() {
     }
 }
 
-/// The stall watchdog: a thread that reads the loop's heartbeat every millisecond and, when a
+/// The stall watchdog: a thread that reads the loop's heartbeat every 5 ms and, when a
 /// cycle has not ended `stall` after it began (or the loop has not begun one for that long),
 /// sends the torque-off packet (or holds for `hold`, then sends it), says where the loop
 /// hung, naming `fmu` when it was in its step, and ends the process with [`EXIT_EMERGENCY`].
@@ -236,7 +236,7 @@ pub fn spawn_stall_watchdog(
         }
         let stall_ns = stall.as_nanos() as u64;
         loop {
-            std::thread::sleep(Duration::from_millis(1));
+            std::thread::sleep(Duration::from_millis(5));
             match state.stalled_for(stall_ns) {
                 None if state.is_finished() => return,
                 None => continue,
