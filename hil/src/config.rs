@@ -482,6 +482,13 @@ pub struct ServoJoint {
     /// +1: ticks increase with the joint angle; -1: they decrease. Default +1.
     #[serde(default = "default_direction")]
     pub direction: i64,
+    /// The servo is homed for a multi-turn mode: in Extended Position (4) or Current-based
+    /// Position (5) its Present Position counts turns, so `offset_ticks` is 0 rad only if the
+    /// servo's Homing Offset (20) was set for it (by a homing procedure). Only with this set are
+    /// those modes accepted; their positions are then taken as read, not within one turn.
+    /// Default false.
+    #[serde(default)]
+    pub homed: bool,
 }
 
 fn default_offset_ticks() -> i64 {

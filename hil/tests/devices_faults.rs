@@ -375,7 +375,7 @@ fn a_model_outside_servos_models_is_refused() {
 }
 
 #[test]
-fn multi_turn_modes_are_refused() {
+fn multi_turn_modes_are_refused_unless_homed() {
     for mode in [4u8, 5] {
         let rig = Rig::new();
         rig.bus.state.lock().unwrap().servo(3).table[11] = mode;
@@ -391,6 +391,14 @@ fn multi_turn_modes_are_refused() {
             )),
             "{f}"
         );
+        assert!(f.contains("servos.joint[2].homed = true"), "{f}");
+        // homed: accepted, and its multi-turn positions taken as read
+        let rig = Rig::new();
+        rig.bus.state.lock().unwrap().servo(3).table[11] = mode;
+        let mut config = rig.config(&Setup::default());
+        config.servos.as_mut().unwrap().joint[2].homed = true;
+        let mut tb = Testbed::open(&config, capture().0).unwrap();
+        tb.start().expect("a homed multi-turn servo");
     }
 }
 

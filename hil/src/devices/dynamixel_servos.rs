@@ -286,11 +286,13 @@ impl Servos for DynamixelServos {
                         ));
                     }
                 }
+                Some(OperatingMode::ExtendedPosition | OperatingMode::CurrentBasedPosition)
+                    if self.config.joint[i].homed => {}
                 Some(OperatingMode::ExtendedPosition | OperatingMode::CurrentBasedPosition) => {
                     return Err(Fault::new(
                         name,
                         format!(
-                            "Operating Mode is {} (multi-turn): its Present Position is not tied to one turn and the runner has no homing for it; set Operating Mode (11) to 3 (Position) with the torque off",
+                            "Operating Mode is {} (multi-turn): its Present Position counts turns, so offset_ticks means 0 rad only after homing; set servos.joint[{i}].homed = true once its Homing Offset (20) is set for offset_ticks, or set Operating Mode (11) to 3 (Position) with the torque off",
                             info.operating_mode
                         ),
                     ))
