@@ -71,11 +71,11 @@ impl Read {
     }
 }
 
-/// Reads every millisecond for `d`.
+/// Reads every millisecond for `d`, at least once.
 fn read_for(imu: &mut Imu, d: Duration) -> Vec<Read> {
     let end = Instant::now() + d;
     let mut out = Vec::new();
-    while Instant::now() < end {
+    loop {
         let before = Instant::now();
         let result = imu.read();
         out.push(Read {
@@ -83,9 +83,11 @@ fn read_for(imu: &mut Imu, d: Duration) -> Vec<Read> {
             after: Instant::now(),
             result,
         });
+        if Instant::now() >= end {
+            return out;
+        }
         std::thread::sleep(Duration::from_millis(1));
     }
-    out
 }
 
 /// `at` against the time the fake took the sample.
