@@ -613,3 +613,48 @@ fn a_reply_after_the_timeout_does_not_pass_for_the_next_cycles() {
     tb.read(0.0, &mut r).expect("a complete cycle");
     assert_eq!(r.q[1], at_b);
 }
+
+/// At 1 kHz the Realtime Tick alone cannot tell a reply one cycle old (it counts whole
+/// milliseconds): the read rotates through four request lengths, so a reply that comes in the
+/// next cycle's window has the wrong length and is refused, never taken for that cycle's.
+#[test]
+fn at_1_khz_a_reply_of_the_cycle_before_is_refused_by_its_length() {
+    let rig = Rig::new();
+    let setup = Setup {
+        read: "sync",
+        rate_hz: 1000.0,
+        timeout_ms: 0.9,
+        max_missed: 1000,
+        ..Setup::default()
+    };
+    let mut config = rig.config(&setup);
+    config.servos.as_mut().unwrap().baud = 4_000_000;
+    let mut tb = Testbed::open(&config, capture().0).expect("open");
+    tb.start().expect("start");
+    tb.enable(&command([0.0; 3])).expect("enable");
+    let mut r = Reading::default();
+    let before = tb.bus().stats();
+    let mut lens = std::collections::BTreeSet::new();
+    for _ in 0..10 {
+        rig.bus.state.lock().unwrap().late_once = Some((2, Duration::from_micros(1200)));
+        let _ = tb.read(0.0, &mut r);
+        // at once: the late reply comes 0.3 ms into this cycle's window
+        let _ = tb.read(0.0, &mut r);
+        let _ = rig.bus.log_after(Duration::from_millis(5));
+    }
+    for e in rig.bus.log_after(SETTLE) {
+        if let Event::SyncRead { len, .. } = e {
+            lens.insert(len);
+        }
+    }
+    assert_eq!(
+        lens.into_iter().collect::<Vec<_>>(),
+        [9, 10, 11, 12],
+        "four lengths in turn"
+    );
+    let s = tb.bus().stats();
+    assert!(
+        s.stray_packets > before.stray_packets,
+        "a late reply was refused for its length: {s:?}"
+    );
+}

@@ -113,7 +113,7 @@ impl DynamixelServos {
             baud: self.config.baud,
             servos: n,
             write_len: usize::from(ct::GOAL_POSITION.len),
-            read_len: self.bus.block().len(),
+            read_len: self.bus.read_len(),
             read_kind: if self.bus.is_fast() {
                 ReadKind::FastSyncRead
             } else {
@@ -125,11 +125,21 @@ impl DynamixelServos {
         let cost = cycle.cost();
         let period = 1.0 / self.rate_hz;
         let reg = self.bus.present_register();
+        let rotations = self.bus.rotation_count();
         let what = format!(
-            " of the cycle block ({} bytes at {}: health, Realtime Tick, {})",
+            " of the cycle block ({} bytes at {}: health, Realtime Tick, {}{})",
             self.bus.block().len(),
             ct::INDIRECT_DATA_1,
-            reg.name
+            reg.name,
+            if rotations > 1 {
+                format!(
+                    "; {rotations} lengths in turn, up to {} bytes, so that a late reply of the last {} cycles is refused",
+                    self.bus.read_len(),
+                    rotations - 1
+                )
+            } else {
+                String::new()
+            }
         );
         let line = format!(
             "{}: bus budget: {} servos, {}{what} + Sync Write: {} bytes per cycle at {} bps = {:.0} us on the wire + {:.0} us Return Delay Time + {:.0} us host turnaround = {:.0} us of the {:.0} us period at {} Hz ({:.0}%, allowed {:.0}%); the bus could carry {:.0} Hz",

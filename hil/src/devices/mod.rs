@@ -297,7 +297,7 @@ impl DynamixelXsens {
             .map_err(|e| Fault::new(label.clone(), e))?;
             report(&format!("{label}: {line}"));
         }
-        let bus = ServoBus::new(port, &servos, &config.joints)?;
+        let bus = ServoBus::new(port, &servos, &config.joints, config.cycle.rate_hz)?;
         let imu = match (imu_port, &config.imu) {
             (Some(p), Some(m)) => Some(Imu::new(p, m, need_pitch, need_rate)),
             _ => None,

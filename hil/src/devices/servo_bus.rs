@@ -57,9 +57,20 @@ use super::port::Port;
 /// Bytes read per servo every cycle with `servos.present = ["position"]` (the default): Present
 /// Position. With velocity or current the read is longer: [`ServoBus::present_register`].
 pub const READ_LEN: u16 = ct::PRESENT_POSITION.len;
+/// The most request lengths the per-cycle read rotates through ([`rotations`]).
+pub const MAX_ROTATIONS: usize = 4;
 /// The most bytes per servo a cycle's read may have: the cycle block with Present
-/// Current..Present Position.
-pub const MAX_READ_LEN: usize = 5 + ct::PRESENT_STATE.len as usize;
+/// Current..Present Position, and the longest rotation's padding.
+pub const MAX_READ_LEN: usize = 5 + ct::PRESENT_STATE.len as usize + MAX_ROTATIONS - 1;
+
+/// How many request lengths the per-cycle read rotates through at `rate_hz`, so that a reply to
+/// any of the `rotations − 1` requests before this one has another length and is refused, and
+/// an older one is older than the Realtime Tick's tolerance `freshness_ms` by a millisecond or
+/// more: 1 at 200 Hz (the tick alone tells a reply one period old), 4 at 1 kHz.
+pub fn rotations(rate_hz: f64, freshness_ms: f64) -> usize {
+    let period_ms = 1e3 / rate_hz;
+    (((freshness_ms + 1.0) / period_ms).ceil() as usize).clamp(1, MAX_ROTATIONS)
+}
 /// Max Position Limit (48) and Min Position Limit (52), 4 bytes each, read together.
 pub const POSITION_LIMITS: Register = Register {
     address: 48,
@@ -177,12 +188,12 @@ pub struct BusStats {
     pub stale: u64,
 }
 
-/// A status packet's error byte and up to 32 data bytes, copied out of the decoder.
+/// A status packet's error byte and up to 64 data bytes, copied out of the decoder.
 #[derive(Clone, Copy, Debug)]
 pub struct Status {
     /// The error byte.
     pub error: StatusError,
-    data: [u8; 32],
+    data: [u8; 64],
     len: usize,
 }
 
@@ -230,9 +241,12 @@ pub struct ServoBus {
     present: Register,
     current_unit_ma: f64,
     decoder: StreamDecoder<1024>,
-    plan: SyncReadPlan<MAX_JOINTS, MAX_READ_LEN>,
-    request: [u8; 64],
-    request_len: usize,
+    plans: [SyncReadPlan<MAX_JOINTS, MAX_READ_LEN>; MAX_ROTATIONS],
+    requests: [[u8; 64]; MAX_ROTATIONS],
+    request_lens: [usize; MAX_ROTATIONS],
+    /// How many of `plans` are used, and which one this cycle's is.
+    rotations: usize,
+    turn: usize,
     rx: [u8; 512],
     tx: [u8; 128],
     timeout: Duration,
@@ -279,6 +293,7 @@ impl ServoBus {
         port: Port,
         config: &ServosConfig,
         limits: &[JointLimits],
+        rate_hz: f64,
     ) -> Result<ServoBus, Fault> {
         let label = format!("servo bus {}", port.path().display());
         let n = config.joint.len();
@@ -293,12 +308,22 @@ impl ServoBus {
         let reg = span.register();
         let block = CycleBlock::new(span);
         let read = block.register();
-        let plan = SyncReadPlan::new(read.address, read.len, &ids[..n], fast)
-            .map_err(|e| Fault::new(label.clone(), e.to_string()))?;
-        let mut request = [0u8; 64];
-        let request_len = plan
-            .encode_request(&mut request)
-            .map_err(|e| Fault::new(label.clone(), e.to_string()))?;
+        let rotations = rotations(rate_hz, config.freshness_ms);
+        let mut requests = [[0u8; 64]; MAX_ROTATIONS];
+        let mut request_lens = [0usize; MAX_ROTATIONS];
+        let mut plans = Vec::with_capacity(MAX_ROTATIONS);
+        for k in 0..MAX_ROTATIONS {
+            // rotation k reads k bytes of padding after the block
+            let plan = SyncReadPlan::new(read.address, read.len + k as u16, &ids[..n], fast)
+                .map_err(|e| Fault::new(label.clone(), e.to_string()))?;
+            request_lens[k] = plan
+                .encode_request(&mut requests[k])
+                .map_err(|e| Fault::new(label.clone(), e.to_string()))?;
+            plans.push(plan);
+        }
+        let plans: [SyncReadPlan<MAX_JOINTS, MAX_READ_LEN>; MAX_ROTATIONS] = plans
+            .try_into()
+            .map_err(|_| Fault::new(label.clone(), "the read plans"))?;
         let timeout = Duration::from_secs_f64(config.timeout_ms * 1e-3);
         Ok(ServoBus {
             port,
@@ -313,9 +338,11 @@ impl ServoBus {
             present: reg,
             current_unit_ma: config.current_unit_ma,
             decoder: StreamDecoder::new(),
-            plan,
-            request,
-            request_len,
+            plans,
+            requests,
+            request_lens,
+            rotations,
+            turn: 0,
             rx: [0; 512],
             tx: [0; 128],
             timeout,
@@ -388,6 +415,16 @@ impl ServoBus {
     /// What the per-cycle read gets from each servo: the cycle block at Indirect Data 1.
     pub fn block(&self) -> CycleBlock {
         self.block
+    }
+
+    /// The longest read per servo: the block and the longest rotation's padding \[bytes\].
+    pub fn read_len(&self) -> usize {
+        self.block.len() + self.rotations - 1
+    }
+
+    /// How many request lengths the per-cycle read rotates through ([`rotations`]).
+    pub fn rotation_count(&self) -> usize {
+        self.rotations
     }
 
     /// The last cycle state of the servo at `index`.
@@ -506,8 +543,8 @@ impl ServoBus {
                             if let Ok(st) = p.status() {
                                 let mut s = Status {
                                     error: st.error,
-                                    data: [0; 32],
-                                    len: st.params.len().min(32),
+                                    data: [0; 64],
+                                    len: st.params.len().min(64),
                                 };
                                 s.data[..s.len].copy_from_slice(&st.params[..s.len]);
                                 found = Some(s);
@@ -676,7 +713,12 @@ impl ServoBus {
     /// Maps the cycle block through Indirect Address on the servo at `index` and reads the
     /// mapping back.
     pub fn map_cycle_block(&mut self, index: usize) -> Result<(), Fault> {
-        let (bytes, len) = self.block.mapping();
+        let (mut bytes, mut len) = self.block.mapping();
+        // the rotations' padding: Moving (122), a byte any read may have
+        for _ in 1..MAX_ROTATIONS {
+            bytes[len..len + 2].copy_from_slice(&ct::MOVING.address.to_le_bytes());
+            len += 2;
+        }
         let reg = Register {
             address: ct::INDIRECT_ADDRESS_1,
             len: len as u16,
@@ -738,15 +780,15 @@ impl ServoBus {
     /// servo missed or stale in a row, `max_crc_errors` CRC errors in the window.
     #[allow(clippy::needless_range_loop)] // parallel fixed arrays, by servo index
     pub fn read_positions(&mut self, q: &mut [f64]) -> Result<(), Fault> {
+        let bl = self.block.len();
         let crc_before = self.stats.crc_errors;
         self.collect(self.timeout)?;
         let crc_now = (self.stats.crc_errors - crc_before) as u32;
         let mut alert = None;
         for i in 0..self.n {
-            let reply = self
-                .plan
+            let reply = self.plans[self.turn]
                 .reply_at(i)
-                .map(|r| (r.error, self.block.decode(r.data)));
+                .map(|r| (r.error, self.block.decode(&r.data[..r.data.len().min(bl)])));
             match reply {
                 Some((error, Some(st))) => {
                     let hw = error.hardware_alert() || st.hardware_error != 0;
@@ -865,14 +907,17 @@ impl ServoBus {
         // queue until the next drain.
         self.drain()?;
         self.decoder.clear();
-        self.plan.begin_cycle();
+        // the next length: a reply to one of the last `rotations - 1` requests has another
+        self.turn = (self.turn + 1) % self.rotations;
+        let turn = self.turn;
+        self.plans[turn].begin_cycle();
         self.sent_ns = monotonic_ns();
         self.port
-            .write_all(&self.request[..self.request_len], timeout)
+            .write_all(&self.requests[turn][..self.request_lens[turn]], timeout)
             .map_err(|e| self.io_fault("write", e))?;
         self.stats.sync_reads += 1;
         let deadline = Instant::now() + timeout;
-        while !self.plan.is_complete() {
+        while !self.plans[turn].is_complete() {
             let got = self
                 .port
                 .read_until(&mut self.rx, deadline)
@@ -887,7 +932,7 @@ impl ServoBus {
                 while let Some(item) = self.decoder.next_packet() {
                     match item {
                         Ok(p) => {
-                            if self.plan.accept(&p).is_err() {
+                            if self.plans[turn].accept(&p).is_err() {
                                 self.stats.stray_packets += 1;
                             }
                         }
@@ -903,8 +948,8 @@ impl ServoBus {
                 }
             }
         }
-        if self.fast && !self.plan.is_complete() {
-            self.plan.salvage_fast(self.decoder.pending());
+        if self.fast && !self.plans[turn].is_complete() {
+            self.plans[turn].salvage_fast(self.decoder.pending());
         }
         Ok(())
     }
@@ -915,9 +960,10 @@ impl ServoBus {
     /// hardware error is a fault.
     #[allow(clippy::needless_range_loop)] // parallel fixed arrays, by servo index
     pub fn initial_positions(&mut self, q: &mut [f64]) -> Result<(), Fault> {
+        let bl = self.block.len();
         for attempt in 0..3 {
             self.collect(self.startup_timeout)?;
-            if self.plan.is_complete() || attempt == 2 {
+            if self.plans[self.turn].is_complete() || attempt == 2 {
                 break;
             }
         }
@@ -927,10 +973,9 @@ impl ServoBus {
             "Sync Read"
         };
         for i in 0..self.n {
-            let reply = self
-                .plan
+            let reply = self.plans[self.turn]
                 .reply_at(i)
-                .map(|r| (r.error, self.block.decode(r.data)));
+                .map(|r| (r.error, self.block.decode(&r.data[..r.data.len().min(bl)])));
             match reply {
                 Some((error, st))
                     if error.hardware_alert() || st.is_some_and(|s| s.hardware_error != 0) =>

@@ -20,8 +20,9 @@
 //! than `tolerance` before this cycle's request was sent. A reply built later than that is
 //! accepted even if it answers an earlier request, because its data is as new as this one's.
 //! A reply `j` periods old is refused when `j · h` exceeds the tolerance plus the spread of the
-//! transit below its typical value: at 200 Hz every stale reply; at 1 kHz with the default
-//! 2.5 ms, replies three or more cycles old (`docs/hil.md` says so).
+//! transit below its typical value: at 200 Hz every stale reply. At 1 kHz a reply one to three
+//! cycles old is refused by its length instead (the servo bus rotates its request's length,
+//! `devices::servo_bus::rotations`), and an older one by its tick.
 
 /// How fast the reference may move \[ms per s\]: 200 ppm, four times a crystal's usual 50 ppm.
 pub const DRIFT_PER_S: f64 = 0.2;
