@@ -348,11 +348,14 @@ def test_a_bad_command_or_an_fmu_error_stops_the_run(hil_bin, hostile, plant_fmu
 
 # --- the servos misbehave -----------------------------------------------------------------------
 
-@pytest.mark.parametrize("read", ["sync", "fast_sync"])
-def test_replies_22_ms_late_are_refused_as_stale(hil_bin, controller_fmu, plant_fmu, params,
-                                                 tmp_path, read):
+@pytest.mark.parametrize("read,delay_us", [("sync", 22000), ("fast_sync", 22000),
+                                           ("sync", 20000)])
+def test_late_replies_are_refused_as_stale(hil_bin, controller_fmu, plant_fmu, params, tmp_path,
+                                           read, delay_us):
+    # 20 ms is four periods exactly: the late replies come at the start of a later cycle's
+    # window, before or after its drain; 22 ms puts them 2 ms into it
     twin = Twin(plant_fmu, tmp_path, params, realtime=False,
-                args=["--fault", "delay=22000,id=2,after=0.5"])
+                args=["--fault", f"delay={delay_us},id=2,after=0.5"])
     try:
         cfg = write_config(tmp_path, safety={"hold_s": 0.2},
                            servos={"max_missed": 10, "read": f'"{read}"'}, duration=3.0)
@@ -361,9 +364,10 @@ def test_replies_22_ms_late_are_refused_as_stale(hil_bin, controller_fmu, plant_
         assert code == 1, out + err
         assert "servo 2 (id 2): 10 replies missed or stale in a row" in err, err
         if read == "sync":
-            # servo 2's status packets (and those queued behind them), 4.4 periods late, come 2 ms
-            # into a later cycle's window: their Realtime Tick shows them stale
-            assert "(the last one answered an earlier request" in err, err
+            # servo 2's status packets (and those queued behind them), come into a later
+            # cycle's window: their Realtime Tick shows them stale
+            if delay_us == 22000:
+                assert "(the last one answered an earlier request" in err, err
             stale = int(re.search(r"(\d+) stale replies refused", out)[1])
             assert stale >= 1, out
         log = hil_run.read_log(tmp_path / "log.csv")
