@@ -31,9 +31,13 @@ use uvms_hil::sil::SilPlant;
                   in this process. `check` validates a configuration and the FMUs it names, and with --ping the \
                   devices, without moving anything. The configuration file is TOML (hil/config/sil.toml and \
                   hil/config/twin.toml are examples, every field documented there); paths in it are relative to \
-                  its folder.\n\nExit status: 0 the run ended (duration or Ctrl-C), 1 a fault after the motion was \
-                  enabled (after the safe stop, the log complete), 2 a refusal before anything moved (configuration, \
-                  FMU, a mapped variable, a port, a device check), one line naming the file, variable or port.\n\n\
+                  its folder.\n\nExit status: 0 the run ended (duration or a signal) and its stop was carried out, 1 a \
+                  fault after the motion was enabled (after the safe stop, the log complete), 2 a refusal before \
+                  anything moved (configuration, FMU, a mapped variable, a port, a device check, the start pose), one \
+                  line naming the file, variable or port, 3 the stop itself failed or was not confirmed (check the \
+                  arm), 4 an emergency stop (a second signal, a fatal signal, a cycle stalled longer than \
+                  safety.stall_ms: the torque-off packet sent, unconfirmed). docs/hil.md (\"Safety\") has the \
+                  hazards, their monitors and bounds.\n\n\
                   The per-cycle log: while the loop runs, binary records go to a memory-mapped file next to the \
                   CSV path, with .bin for its extension (no formatting and no system call in a cycle; a crash loses \
                   at most the cycle in progress); when the loop ends, however it ends, the CSV is written from it. \
@@ -48,7 +52,8 @@ struct Cli {
 enum Command {
     /// Run the controller FMU against the plant FMU of the configuration's [sil] section, in
     /// this process. Exits 0 when the run ends (duration or Ctrl-C), 1 on a fault (after the
-    /// safe stop, the log complete), 2 on a refused configuration or FMU.
+    /// safe stop, the log complete), 2 on a refused configuration or FMU, 4 on a second Ctrl-C
+    /// or a fatal signal.
     Sil {
         /// The configuration file (TOML).
         #[arg(long, value_name = "FILE")]
@@ -81,8 +86,11 @@ enum Command {
     /// Start-up: the ports opened, the latency timers checked, every servo pinged and checked,
     /// the bus budget printed, Return Delay Time set, the IMU configured or verified and its
     /// stream waited for, the initial positions read; the FMU initialised on that first
-    /// reading; only then the first goals and torque enable. Exits 0 when the run ends (duration or Ctrl-C), 1 on a fault (after the safe
-    /// stop of safety.on_fault, the log complete), 2 on a refusal before anything moved.
+    /// reading, the positions read again and the first command compared with them; only then the first
+    /// goals, torque enable and the servos' Bus Watchdog armed. Exits 0 when the run ends
+    /// (duration or a signal), 1 on a fault (after the safe stop of safety.on_fault, the log
+    /// complete), 2 on a refusal before anything moved, 3 when the stop could not be confirmed,
+    /// 4 on an emergency stop.
     Run {
         /// The configuration file (TOML) with [servos], [[servos.joint]] and [imu].
         #[arg(long, value_name = "FILE")]
@@ -118,9 +126,6 @@ enum Command {
         #[command(flatten)]
         ports: Ports,
     },
-    /// Convert a binary per-cycle log (the .bin the loop writes next to its CSV) to CSV: every
-    /// record up to the last complete one, so also what a crash or a kill left. Exits 0 on
-    /// success, 2 when the file is not such a log or cannot be read or written.
     /// The guardian process `run` starts (not for use by hand): it holds the servo port and
     /// switches the torque off when the runner dies or stops.
     #[command(hide = true)]
@@ -144,6 +149,9 @@ enum Command {
         #[arg(long)]
         label: String,
     },
+    /// Convert a binary per-cycle log (the .bin the loop writes next to its CSV) to CSV: every
+    /// record up to the last complete one, so also what a crash or a kill left. Exits 0 on
+    /// success, 2 when the file is not such a log or cannot be read or written.
     LogCsv {
         /// The binary log.
         #[arg(value_name = "FILE.bin")]
