@@ -132,9 +132,9 @@ pub struct LoopSpec<'a> {
 
 /// The phase of the heartbeat, if there is one.
 #[inline]
-fn beat(h: Option<&SharedState>, phase: Phase) {
+fn beat(h: Option<&SharedState>, phase: Phase, now_ns: u64) {
     if let Some(h) = h {
-        h.enter(phase);
+        h.enter_at(phase, now_ns);
     }
 }
 
@@ -293,7 +293,7 @@ pub fn run<D: Devices>(
     let mut cycle: u64 = 0;
     let mut previous_woke: Option<u64> = None;
     let hb = spec.heartbeat;
-    beat(hb, Phase::Sleep);
+    beat(hb, Phase::Sleep, start_ns);
     // A panic in the loop (the runner's own code: an FMU's C code cannot unwind into it) ends
     // the loop like a fault, so that the stop below still runs.
     let looped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| loop {
@@ -308,7 +308,7 @@ pub fn run<D: Devices>(
             sleep_until_ns(deadline);
         }
         let cycle_start = monotonic_ns();
-        beat(hb, Phase::Read);
+        beat(hb, Phase::Read, cycle_start);
         let io_start = io_meter::snapshot();
         let woke = if spec.realtime {
             cycle_start
@@ -349,12 +349,12 @@ pub fn run<D: Devices>(
             break Ending::Fault(f);
         }
         let t1 = monotonic_ns();
-        beat(hb, Phase::Step);
+        beat(hb, Phase::Step, t1);
         if let Err(f) = controller.step(t, step, &reading, &mut cmd, &mut extra) {
             break Ending::Fault(f);
         }
         let t2 = monotonic_ns();
-        beat(hb, Phase::Write);
+        beat(hb, Phase::Write, t2);
         if let Err(f) = check_command(config, &cmd) {
             break Ending::Fault(f);
         }
@@ -379,7 +379,7 @@ pub fn run<D: Devices>(
         }
         sent = cmd.q;
         let t3 = monotonic_ns();
-        beat(hb, Phase::Log);
+        beat(hb, Phase::Log, t3);
         if let Err(f) = devices.extra(&mut dev_extra) {
             break Ending::Fault(f);
         }
@@ -436,7 +436,7 @@ pub fn run<D: Devices>(
         previous_woke = Some(woke);
         if let Some(hb) = hb {
             hb.cycle_done(cycle);
-            hb.enter(Phase::Sleep);
+            hb.enter_at(Phase::Sleep, end);
         }
         // an overrun: the cycle ended after the next deadline (`docs/hil.md`)
         let overran = spec.realtime
@@ -456,7 +456,7 @@ pub fn run<D: Devices>(
             break Ending::Fault(f);
         }
     }));
-    beat(hb, Phase::Stopping);
+    beat(hb, Phase::Stopping, monotonic_ns());
     let ending = match looped {
         Ok(e) => e,
         Err(panic) => {
@@ -529,7 +529,7 @@ pub fn run<D: Devices>(
         (_, Err(f)) => Ending::Fault(f),
         (e, Ok(_)) => e,
     };
-    beat(hb, Phase::Finished);
+    beat(hb, Phase::Finished, monotonic_ns());
     Ok(summary)
 }
 

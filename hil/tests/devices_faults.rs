@@ -28,6 +28,25 @@ fn started(rig: &Rig, setup: &Setup) -> Testbed {
     tb
 }
 
+/// The fault a start-up of `config`'s testbed is refused with.
+fn refused_at_start(config: &uvms_hil::config::Config) -> String {
+    Testbed::open(config, capture().0)
+        .unwrap()
+        .start()
+        .unwrap_err()
+        .to_string()
+}
+
+/// Nothing was written to the servos (a refusal reads only).
+fn assert_nothing_written(rig: &Rig) {
+    let log = rig.bus.log_after(SETTLE);
+    assert!(
+        !log.iter()
+            .any(|e| matches!(e, Event::Write { .. } | Event::SyncWrite { .. })),
+        "{log:?}"
+    );
+}
+
 /// Cycles until a fault; returns it and the cycle it came in.
 fn cycle_until_fault(tb: &mut Testbed, max: usize) -> (usize, String) {
     let mut r = Reading::default();
@@ -129,10 +148,7 @@ fn a_hardware_error_at_start_up_is_refused() {
         f.starts_with("servo 2 (id 2): hardware error: Overheating Error, Overload Error"),
         "{f}"
     );
-    let log = rig.bus.log_after(SETTLE);
-    assert!(!log
-        .iter()
-        .any(|e| matches!(e, Event::Write { .. } | Event::SyncWrite { .. })));
+    assert_nothing_written(&rig);
 }
 
 #[test]
@@ -317,11 +333,7 @@ fn fast_sync_read_on_old_firmware_is_refused() {
         read: "fast_sync",
         ..Setup::default()
     });
-    let f = Testbed::open(&config, capture().0)
-        .unwrap()
-        .start()
-        .unwrap_err()
-        .to_string();
+    let f = refused_at_start(&config);
     assert!(
         f.starts_with("servo 3 (id 3): firmware v44 has no Fast Sync Read"),
         "{f}"
@@ -334,19 +346,12 @@ fn firmware_without_bus_watchdog_is_refused() {
     let rig = Rig::new();
     rig.bus.state.lock().unwrap().servo(2).table[6] = 37;
     let config = rig.config(&Setup::default());
-    let f = Testbed::open(&config, capture().0)
-        .unwrap()
-        .start()
-        .unwrap_err()
-        .to_string();
+    let f = refused_at_start(&config);
     assert!(
         f.starts_with("servo 2 (id 2): firmware v37 has no Bus Watchdog (98; v38+)"),
         "{f}"
     );
-    let log = rig.bus.log_after(SETTLE);
-    assert!(!log
-        .iter()
-        .any(|e| matches!(e, Event::Write { .. } | Event::SyncWrite { .. })));
+    assert_nothing_written(&rig);
 }
 
 #[test]
@@ -354,11 +359,7 @@ fn a_model_outside_servos_models_is_refused() {
     let rig = Rig::new();
     rig.bus.state.lock().unwrap().servo(1).table[0..2].copy_from_slice(&350u16.to_le_bytes());
     let config = rig.config(&Setup::default());
-    let f = Testbed::open(&config, capture().0)
-        .unwrap()
-        .start()
-        .unwrap_err()
-        .to_string();
+    let f = refused_at_start(&config);
     assert!(
         f.starts_with("servo 1 (id 1): Model Number 350 is not one the runner drives"),
         "{f}"
@@ -380,11 +381,7 @@ fn multi_turn_modes_are_refused_unless_homed() {
         let rig = Rig::new();
         rig.bus.state.lock().unwrap().servo(3).table[11] = mode;
         let config = rig.config(&Setup::default());
-        let f = Testbed::open(&config, capture().0)
-            .unwrap()
-            .start()
-            .unwrap_err()
-            .to_string();
+        let f = refused_at_start(&config);
         assert!(
             f.starts_with(&format!(
                 "servo 3 (id 3): Operating Mode is {mode} (multi-turn)"
@@ -455,11 +452,7 @@ fn no_position_control_is_refused() {
     let rig = Rig::new();
     rig.bus.state.lock().unwrap().servo(1).table[11] = 1;
     let config = rig.config(&Setup::default());
-    let f = Testbed::open(&config, capture().0)
-        .unwrap()
-        .start()
-        .unwrap_err()
-        .to_string();
+    let f = refused_at_start(&config);
     assert!(f.starts_with("servo 1 (id 1): Operating Mode is 1"), "{f}");
 }
 
@@ -468,11 +461,7 @@ fn joint_limits_outside_the_servos_position_limits_are_refused() {
     let rig = Rig::new();
     rig.bus.state.lock().unwrap().servo(2).table[48..52].copy_from_slice(&3000i32.to_le_bytes());
     let config = rig.config(&Setup::default());
-    let f = Testbed::open(&config, capture().0)
-        .unwrap()
-        .start()
-        .unwrap_err()
-        .to_string();
+    let f = refused_at_start(&config);
     assert!(
         f.starts_with("servo 2 (id 2): joints[1]'s limits [-2.5, 2.5] rad are ticks [418, 3678], outside the servo's Min/Max Position Limit [0, 3000]"),
         "{f}"
@@ -484,11 +473,7 @@ fn return_delay_time_with_the_torque_on_is_refused() {
     let rig = Rig::new();
     rig.bus.state.lock().unwrap().servo(1).table[64] = 1;
     let config = rig.config(&Setup::default());
-    let f = Testbed::open(&config, capture().0)
-        .unwrap()
-        .start()
-        .unwrap_err()
-        .to_string();
+    let f = refused_at_start(&config);
     assert!(
         f.starts_with("servo 1 (id 1): Return Delay Time is 250 and cannot be set to 0 while the torque is on"),
         "{f}"
@@ -518,10 +503,7 @@ fn a_rate_the_bus_cannot_carry_is_refused() {
         ),
         "{text}"
     );
-    let log = rig.bus.log_after(SETTLE);
-    assert!(!log
-        .iter()
-        .any(|e| matches!(e, Event::Write { .. } | Event::SyncWrite { .. })));
+    assert_nothing_written(&rig);
 }
 
 #[test]
@@ -530,11 +512,7 @@ fn a_servo_that_does_not_answer_pings_is_named() {
     let imu = devices_support::FakeImu::start(Duration::from_millis(5));
     let sysfs = tempfile::tempdir().unwrap();
     let config = Setup::default().config(bus.path(), imu.path(), sysfs.path());
-    let f = Testbed::open(&config, capture().0)
-        .unwrap()
-        .start()
-        .unwrap_err()
-        .to_string();
+    let f = refused_at_start(&config);
     assert_eq!(
         f,
         format!(

@@ -1110,24 +1110,10 @@ impl ServoBus {
     }
 
     fn torque_off_broadcast(&mut self) -> Result<(), Fault> {
-        let on = false;
-        let mut entries = [(0u8, [0u8; 1]); MAX_JOINTS];
-        for (i, e) in entries.iter_mut().enumerate().take(self.n) {
-            *e = (self.joints[i].id, [u8::from(on)]);
-        }
-        let mut slices: [(u8, &[u8]); MAX_JOINTS] = [(0, &[]); MAX_JOINTS];
-        for (s, e) in slices.iter_mut().zip(&entries) {
-            *s = (e.0, &e.1[..]);
-        }
-        let len = packet::sync_write(
-            &mut self.tx,
-            ct::TORQUE_ENABLE.address,
-            1,
-            &slices[..self.n],
-        )
-        .map_err(|e| Fault::new(self.label.clone(), e.to_string()))?;
+        let mut packet = [0u8; 64];
+        let len = self.torque_off_packet(&mut packet)?;
         self.port
-            .write_all(&self.tx[..len], self.startup_timeout)
+            .write_all(&packet[..len], self.startup_timeout)
             .map_err(|e| self.io_fault("write", e))
     }
 }

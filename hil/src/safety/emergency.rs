@@ -79,14 +79,21 @@ pub fn disarm() {
     ACTION.store(0, Ordering::SeqCst);
 }
 
-fn write_fd(fd: i32, bytes: &[u8]) {
+/// Writes all of `bytes` to `fd`, async-signal-safe: on EAGAIN (the non-blocking port full) a
+/// 200 µs wait and again, at most 1000 times (a stuck port must not hang the exit); other errors
+/// end it.
+pub(crate) fn write_fd(fd: i32, bytes: &[u8]) {
     let mut rest = bytes;
+    let mut tries = 0;
     while !rest.is_empty() {
         // SAFETY: write(2) reads `rest`, a live slice, for its length; it is async-signal-safe.
         let r = unsafe { libc::write(fd, rest.as_ptr().cast(), rest.len()) };
         if r <= 0 {
-            // EAGAIN on the non-blocking port: a short wait, then again (a handful of tries)
-            if r < 0 && std::io::Error::last_os_error().raw_os_error() == Some(libc::EAGAIN) {
+            tries += 1;
+            if r < 0
+                && tries < 1000
+                && std::io::Error::last_os_error().raw_os_error() == Some(libc::EAGAIN)
+            {
                 let ts = libc::timespec {
                     tv_sec: 0,
                     tv_nsec: 200_000,

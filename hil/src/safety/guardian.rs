@@ -88,7 +88,13 @@ impl SharedState {
     /// The loop enters `phase` now.
     #[inline]
     pub fn enter(&self, phase: Phase) {
-        self.since_ns.store(monotonic_ns(), Ordering::Relaxed);
+        self.enter_at(phase, monotonic_ns());
+    }
+
+    /// The loop enters `phase` at `now_ns` (CLOCK_MONOTONIC), a time it has just read.
+    #[inline]
+    pub fn enter_at(&self, phase: Phase, now_ns: u64) {
+        self.since_ns.store(now_ns, Ordering::Relaxed);
         self.phase.store(phase as u32, Ordering::Release);
     }
 
@@ -353,20 +359,6 @@ pub struct GuardianArgs {
     pub spec: GuardianSpec,
 }
 
-fn write_all(fd: RawFd, mut b: &[u8]) {
-    let mut tries = 0;
-    while !b.is_empty() && tries < 1000 {
-        // SAFETY: write(2) reads the live slice `b` for its length.
-        let r = unsafe { libc::write(fd, b.as_ptr().cast(), b.len()) };
-        if r > 0 {
-            b = &b[r as usize..];
-        } else {
-            tries += 1;
-            std::thread::sleep(Duration::from_micros(200));
-        }
-    }
-}
-
 /// The guardian's main: watches until the run is over (exit 0) or the runner dies or stops
 /// (the torque-off sent, the runner killed, exit 4).
 pub fn run_guardian(a: &GuardianArgs) -> u8 {
@@ -429,7 +421,7 @@ pub fn run_guardian(a: &GuardianArgs) -> u8 {
     }
     // a packet cut short by the death may leave a servo mid-packet: three times, 5 ms apart
     for _ in 0..3 {
-        write_all(a.bus_fd, &a.spec.packet);
+        super::emergency::write_fd(a.bus_fd, &a.spec.packet);
         std::thread::sleep(Duration::from_millis(5));
     }
     eprintln!(
