@@ -7,6 +7,7 @@
 //! FMU's binding and step, the monitors, the write, the heartbeat, the log record) allocates
 //! nothing from one cycle to the next.
 
+#[path = "../../tests/support/counting_alloc.rs"]
 mod alloc_support;
 mod devices_support;
 

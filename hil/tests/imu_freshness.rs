@@ -6,6 +6,7 @@
 //! truth. And the reads allocate nothing through all of that (a counting allocator, counting on
 //! the reading thread only).
 
+#[path = "../../tests/support/counting_alloc.rs"]
 mod alloc_support;
 mod devices_support;
 mod imu_support;

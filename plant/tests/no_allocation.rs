@@ -1,37 +1,13 @@
-//! A plant step allocates nothing: a counting global allocator in this test binary.
+//! A plant step allocates nothing (allocations counted on the test's own thread).
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+#[path = "../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
 
+use counting_alloc::allocations_in;
 use uvms_plant::params::ImuParams;
 use uvms_plant::{Plant, PlantInputs, PlantParams};
-
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// The allocator only counts and forwards to the system allocator.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: forwarded unchanged to the system allocator, whose contract the caller meets.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` came from `System.alloc` with this `layout`.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: as for `alloc` and `dealloc`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 #[test]
 fn plant_steps_do_not_allocate() {
@@ -48,19 +24,20 @@ fn plant_steps_do_not_allocate() {
     }
     let q = [-0.7, 1.3, 0.9];
     let mut plant = Plant::at_equilibrium(&p, q).unwrap();
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    for k in 0..3000 {
-        let mut inputs = PlantInputs::hold([q[0] + 0.3 * (k as f64 * 1e-3).sin(), q[1], q[2]]);
-        inputs.disturbance = [0.1, -0.1, 0.05];
-        // Single steps, a long step with sub-steps, and refused inputs and steps.
-        plant.step(&inputs, 1e-3).unwrap();
-        plant.step(&inputs, 3.5e-3).unwrap();
-        let mut bad = inputs;
-        bad.qd_cmd[0] = f64::NAN;
-        assert!(plant.step(&bad, 1e-3).is_err());
-        assert!(plant.step(&inputs, -1.0).is_err());
-        let _ = plant.energy();
-        let _ = plant.outputs();
-    }
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst) - before, 0);
+    let ((), allocations) = allocations_in(|| {
+        for k in 0..3000 {
+            let mut inputs = PlantInputs::hold([q[0] + 0.3 * (k as f64 * 1e-3).sin(), q[1], q[2]]);
+            inputs.disturbance = [0.1, -0.1, 0.05];
+            // Single steps, a long step with sub-steps, and refused inputs and steps.
+            plant.step(&inputs, 1e-3).unwrap();
+            plant.step(&inputs, 3.5e-3).unwrap();
+            let mut bad = inputs;
+            bad.qd_cmd[0] = f64::NAN;
+            assert!(plant.step(&bad, 1e-3).is_err());
+            assert!(plant.step(&inputs, -1.0).is_err());
+            let _ = plant.energy();
+            let _ = plant.outputs();
+        }
+    });
+    assert_eq!(allocations, 0);
 }

@@ -1,5 +1,7 @@
-//! A counting global allocator for the no-allocation tests: it counts the allocations of the
-//! thread that switched it on ([`ON`]), into [`COUNT`].
+//! A counting global allocator for the no-allocation tests of the workspace's crates.
+//!
+//! It counts only the allocations of the thread that switched it on ([`ON`]), into [`COUNT`].
+//! The test harness's own threads allocate when they like, so a global count would be flaky.
 #![allow(dead_code)]
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -42,3 +44,12 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;
+
+/// The allocations `f` makes on this thread.
+pub fn allocations_in<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    COUNT.with(|c| c.set(0));
+    ON.with(|on| on.set(true));
+    let r = f();
+    ON.with(|on| on.set(false));
+    (r, COUNT.with(Cell::get))
+}
