@@ -3,7 +3,7 @@
 <fmiModelDescription
   fmiVersion="2.0"
   modelName="UvmsZmpController"
-  guid="{0df2213b-f2c6-08ff-923b-b0e37462a520}"
+  guid="{26216e6a-4139-694c-d22e-3b8c8c1164cf}"
   description="ZMP-based redundancy resolution for an underwater vehicle-manipulator system (Kang et al. 2017): joint commands for a 3-joint planar arm on a pitching floater"
   author="uvms-zmp team"
   version="0.1.0"
@@ -46,6 +46,9 @@
     </Unit>
     <Unit name="1/s">
       <BaseUnit s="-1"/>
+    </Unit>
+    <Unit name="1/s2">
+      <BaseUnit s="-2"/>
     </Unit>
     <Unit name="s">
       <BaseUnit s="1"/>
@@ -116,31 +119,31 @@
       <Real unit="m" start="0"/>
     </ScalarVariable>
     <!-- index 10 -->
-    <ScalarVariable name="q_cmd_1" valueReference="100" description="Commanded angle of joint 1" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="q_cmd_1" valueReference="100" description="Angle sent to joint 1&apos;s servo: the internal model&apos;s angle plus servo_lead_1 * qd_cmd_1, within the joint limits" causality="output" variability="continuous" initial="calculated">
       <Real unit="rad"/>
     </ScalarVariable>
     <!-- index 11 -->
-    <ScalarVariable name="q_cmd_2" valueReference="101" description="Commanded angle of joint 2" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="q_cmd_2" valueReference="101" description="Angle sent to joint 2&apos;s servo (as q_cmd_1)" causality="output" variability="continuous" initial="calculated">
       <Real unit="rad"/>
     </ScalarVariable>
     <!-- index 12 -->
-    <ScalarVariable name="q_cmd_3" valueReference="102" description="Commanded angle of joint 3" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="q_cmd_3" valueReference="102" description="Angle sent to joint 3&apos;s servo (as q_cmd_1)" causality="output" variability="continuous" initial="calculated">
       <Real unit="rad"/>
     </ScalarVariable>
     <!-- index 13 -->
-    <ScalarVariable name="qd_cmd_1" valueReference="103" description="Commanded rate of joint 1" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="qd_cmd_1" valueReference="103" description="Commanded rate of joint 1: the internal model&apos;s rate over the last internal step" causality="output" variability="continuous" initial="calculated">
       <Real unit="rad/s"/>
     </ScalarVariable>
     <!-- index 14 -->
-    <ScalarVariable name="qd_cmd_2" valueReference="104" description="Commanded rate of joint 2" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="qd_cmd_2" valueReference="104" description="Commanded rate of joint 2 (as qd_cmd_1)" causality="output" variability="continuous" initial="calculated">
       <Real unit="rad/s"/>
     </ScalarVariable>
     <!-- index 15 -->
-    <ScalarVariable name="qd_cmd_3" valueReference="105" description="Commanded rate of joint 3" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="qd_cmd_3" valueReference="105" description="Commanded rate of joint 3 (as qd_cmd_1)" causality="output" variability="continuous" initial="calculated">
       <Real unit="rad/s"/>
     </ScalarVariable>
     <!-- index 16 -->
-    <ScalarVariable name="x_zmp" valueReference="106" description="ZMP x of the commanded joints q_cmd at the measured pitch, quasi-static eq. (11), earth-frame x from the floater&apos;s CG: what the controller drives to zmp_target" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="x_zmp" valueReference="106" description="ZMP x of the internal model&apos;s joints at the estimated pitch (pitch_est), quasi-static eq. (11), earth-frame x from the floater&apos;s CG: what the controller drives to zmp_target" causality="output" variability="continuous" initial="calculated">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- index 17 -->
@@ -176,251 +179,287 @@
       <Real unit="m"/>
     </ScalarVariable>
     <!-- index 25 -->
-    <ScalarVariable name="x_zmp_meas" valueReference="115" description="ZMP x of the measured joints q_meas at the measured pitch (as x_zmp): what the rig does" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="x_zmp_meas" valueReference="115" description="ZMP x of the measured joints q_meas at the estimated pitch (as x_zmp): what the rig does" causality="output" variability="continuous" initial="calculated">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- index 26 -->
+    <ScalarVariable name="pitch_est" valueReference="116" description="The pitch the law used: the pitch estimator&apos;s output (pitch_estimator = 1) or pitch_meas" causality="output" variability="continuous" initial="calculated">
+      <Real unit="rad"/>
+    </ScalarVariable>
+    <!-- index 27 -->
+    <ScalarVariable name="pitch_rate_est" valueReference="117" description="The pitch rate the law used: the estimator&apos;s low-passed, bias-corrected rate or pitch_rate_meas" causality="output" variability="continuous" initial="calculated">
+      <Real unit="rad/s"/>
+    </ScalarVariable>
+    <!-- index 28 -->
     <ScalarVariable name="controller_status" valueReference="100" description="Status bits, OR-ed over the internal sub-steps of a step, by value (bit index): 1 (bit 0) damped least squares active; 2 (bit 1) a position limit changed the result; 4 (bit 2) a speed or acceleration bound changed the result; 8 (bit 3) an input was refused; 16 (bit 4) the task was slowed; 32 (bit 5) the EE reference is out of the arm&apos;s reach" causality="output" variability="discrete" initial="calculated">
       <Integer/>
     </ScalarVariable>
-    <!-- index 27 -->
+    <!-- index 29 -->
     <ScalarVariable name="mode" valueReference="0" description="Control law: 0 = pseudo-inverse, eq. (17) (the paper&apos;s baseline); 1 = redundancy resolution, eqs. (8), (9), (16) (the paper&apos;s method); 2 = pitch feedback, this project&apos;s extension of the paper&apos;s Section V.2 (EE depth task, ZMP target from a law on the measured pitch)" causality="parameter" variability="fixed" initial="exact">
       <Integer min="0" max="2" start="1"/>
     </ScalarVariable>
-    <!-- index 28 -->
+    <!-- index 30 -->
     <ScalarVariable name="trajectory_source" valueReference="1" description="EE reference and ZMP target: 0 = internal (the cubic line traj_start_* to traj_end_*, the ZMP target from delta_x to delta_x_end), 1 = external (the inputs ee_x_ref, ee_z_ref and delta_x_ref)" causality="parameter" variability="fixed" initial="exact">
       <Integer min="0" max="1" start="0"/>
     </ScalarVariable>
-    <!-- index 29 -->
+    <!-- index 31 -->
     <ScalarVariable name="trajectory_frame" valueReference="2" description="Frame of the EE reference (traj_* parameters, ee_x_ref, ee_z_ref) and of ee_x, ee_z, ee_x_des, ee_z_des in modes 0 and 1: 0 = body (x forward, z down, on the floater), 1 = earth (origin at the floater&apos;s CG, x horizontal, z down along gravity: the body frame turned by pitch_meas). Mode 2 always works in depth, earth frame" causality="parameter" variability="fixed" initial="exact">
       <Integer min="0" max="1" start="0"/>
     </ScalarVariable>
-    <!-- index 30 -->
+    <!-- index 32 -->
     <ScalarVariable name="traj_return" valueReference="3" description="0 = the internal line is run once and its end held; 1 = it is run back, end to start, at traj_return_time (and the ZMP target from delta_x_end back to delta_x)" causality="parameter" variability="fixed" initial="exact">
       <Integer min="0" max="1" start="0"/>
     </ScalarVariable>
-    <!-- index 31 -->
+    <!-- index 33 -->
     <ScalarVariable name="pitch_delta_x0_source" valueReference="4" description="Pitch feedback (mode 2): the ZMP target at zero pitch is 0 = taken from the measured state at initialization, x_zmp_meas + pitch_k_ff * pitch_meas (the floater assumed floating in balance then), or 1 = the parameter pitch_delta_x0" causality="parameter" variability="fixed" initial="exact">
       <Integer min="0" max="1" start="0"/>
     </ScalarVariable>
-    <!-- index 32 -->
+    <!-- index 34 -->
     <ScalarVariable name="zmp_schedule" valueReference="5" description="ZMP target of modes 0 and 1 with the internal source: 0 = the constant delta_x; 1 = scheduled from delta_x to delta_x_end on the line&apos;s cubic timing (and back with traj_return), as in the paper&apos;s Section V.2" causality="parameter" variability="fixed" initial="exact">
       <Integer min="0" max="1" start="0"/>
     </ScalarVariable>
-    <!-- index 33 -->
+    <!-- index 35 -->
+    <ScalarVariable name="pitch_estimator" valueReference="6" description="1 = the law uses the pitch estimator&apos;s pitch and rate (a complementary filter of pitch_meas and pitch_rate_meas, parameters pitch_est_*), 0 = the raw inputs" causality="parameter" variability="fixed" initial="exact">
+      <Integer min="0" max="1" start="1"/>
+    </ScalarVariable>
+    <!-- index 36 -->
     <ScalarVariable name="kappa" valueReference="200" description="Gradient gain kappa of the null-space term, eq. (16) (modes 1 and 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad2/s" start="20"/>
     </ScalarVariable>
-    <!-- index 34 -->
+    <!-- index 37 -->
     <ScalarVariable name="w_zmp" valueReference="201" description="Weight W_p1 of the ZMP term of the index, eqs. (13), (15)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1/m2" start="2000"/>
     </ScalarVariable>
-    <!-- index 35 -->
+    <!-- index 38 -->
     <ScalarVariable name="w_limit_1" valueReference="202" description="Weight W_p2 of joint 1&apos;s limit term, eqs. (14), (15)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0.05"/>
     </ScalarVariable>
-    <!-- index 36 -->
+    <!-- index 39 -->
     <ScalarVariable name="w_limit_2" valueReference="203" description="Weight W_p2 of joint 2&apos;s limit term, eqs. (14), (15)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0.05"/>
     </ScalarVariable>
-    <!-- index 37 -->
+    <!-- index 40 -->
     <ScalarVariable name="w_limit_3" valueReference="204" description="Weight W_p2 of joint 3&apos;s limit term, eqs. (14), (15)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0.05"/>
     </ScalarVariable>
-    <!-- index 38 -->
+    <!-- index 41 -->
     <ScalarVariable name="delta_x" valueReference="205" description="ZMP target Delta_x of eq. (13), earth-frame x from the floater&apos;s CG (modes 0 and 1, trajectory_source = 0); the start value of the schedule to delta_x_end" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0"/>
     </ScalarVariable>
-    <!-- index 39 -->
+    <!-- index 42 -->
     <ScalarVariable name="k_task" valueReference="206" description="Task-space feedback gain K of xdot_d + K e" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1/s" start="20"/>
     </ScalarVariable>
-    <!-- index 40 -->
+    <!-- index 43 -->
     <ScalarVariable name="sigma_threshold" valueReference="207" description="Damped least squares switches on below this smallest singular value of J" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.04"/>
     </ScalarVariable>
-    <!-- index 41 -->
+    <!-- index 44 -->
     <ScalarVariable name="lambda_max" valueReference="208" description="Damping factor reached at an exact singularity" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.04"/>
     </ScalarVariable>
-    <!-- index 42 -->
+    <!-- index 45 -->
     <ScalarVariable name="internal_step" valueReference="209" description="Internal integration step; a longer communication step is cut into equal sub-steps, at most 100000 per fmi2DoStep" causality="parameter" variability="fixed" initial="exact">
       <Real unit="s" start="0.001"/>
     </ScalarVariable>
-    <!-- index 43 -->
+    <!-- index 46 -->
     <ScalarVariable name="traj_start_x" valueReference="210" description="Start point x of the internal EE line, in the trajectory_frame" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0"/>
     </ScalarVariable>
-    <!-- index 44 -->
+    <!-- index 47 -->
     <ScalarVariable name="traj_start_z" valueReference="211" description="Start point z (down) of the internal EE line, in the trajectory_frame (mode 2: the start depth)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.55"/>
     </ScalarVariable>
-    <!-- index 45 -->
+    <!-- index 48 -->
     <ScalarVariable name="traj_end_x" valueReference="212" description="End point x of the internal EE line, in the trajectory_frame" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.1"/>
     </ScalarVariable>
-    <!-- index 46 -->
+    <!-- index 49 -->
     <ScalarVariable name="traj_end_z" valueReference="213" description="End point z (down) of the internal EE line, in the trajectory_frame (mode 2: the end depth)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.55"/>
     </ScalarVariable>
-    <!-- index 47 -->
+    <!-- index 50 -->
     <ScalarVariable name="traj_duration" valueReference="214" description="Duration of the cubic EE motion, eqs. (18)-(20) (and of the return, and of the delta_x schedule)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="s" start="6"/>
     </ScalarVariable>
-    <!-- index 48 -->
+    <!-- index 51 -->
     <ScalarVariable name="traj_start_time" valueReference="215" description="Time at which the EE motion (and the delta_x schedule) starts; the start point is held before" causality="parameter" variability="fixed" initial="exact">
       <Real unit="s" start="0"/>
     </ScalarVariable>
-    <!-- index 49 -->
+    <!-- index 52 -->
     <ScalarVariable name="pitch_delta_x0" valueReference="216" description="Pitch feedback (mode 2): ZMP target at zero pitch, used when pitch_delta_x0_source = 1" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0"/>
     </ScalarVariable>
-    <!-- index 50 -->
+    <!-- index 53 -->
     <ScalarVariable name="pitch_k_ff" valueReference="217" description="Pitch feedback (mode 2): ZMP target per radian of pitch setpoint (feed-forward)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m/rad" start="0.29"/>
     </ScalarVariable>
-    <!-- index 51 -->
+    <!-- index 54 -->
     <ScalarVariable name="pitch_k_p" valueReference="218" description="Pitch feedback (mode 2): proportional gain on the pitch error" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m/rad" start="0.2"/>
     </ScalarVariable>
-    <!-- index 52 -->
+    <!-- index 55 -->
     <ScalarVariable name="pitch_k_i" valueReference="219" description="Pitch feedback (mode 2): integral gain on the pitch error" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m/(rad.s)" start="0.1"/>
     </ScalarVariable>
-    <!-- index 53 -->
+    <!-- index 56 -->
     <ScalarVariable name="pitch_k_d" valueReference="220" description="Pitch feedback (mode 2): damping gain on the measured pitch rate" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m.s/rad" start="0.05"/>
     </ScalarVariable>
-    <!-- index 54 -->
+    <!-- index 57 -->
     <ScalarVariable name="pitch_delta_min" valueReference="221" description="Pitch feedback (mode 2): lower bound of the ZMP target" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="-0.2"/>
     </ScalarVariable>
-    <!-- index 55 -->
+    <!-- index 58 -->
     <ScalarVariable name="pitch_delta_max" valueReference="222" description="Pitch feedback (mode 2): upper bound of the ZMP target" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.2"/>
     </ScalarVariable>
-    <!-- index 56 -->
+    <!-- index 59 -->
     <ScalarVariable name="gravity" valueReference="223" description="Gravitational acceleration" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m/s2" start="9.81"/>
     </ScalarVariable>
-    <!-- index 57 -->
+    <!-- index 60 -->
     <ScalarVariable name="floater_length" valueReference="224" description="Floater length along body x (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="1"/>
     </ScalarVariable>
-    <!-- index 58 -->
+    <!-- index 61 -->
     <ScalarVariable name="floater_height" valueReference="225" description="Floater height along body z (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.2"/>
     </ScalarVariable>
-    <!-- index 59 -->
+    <!-- index 62 -->
     <ScalarVariable name="floater_width" valueReference="226" description="Floater width along body y (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.3"/>
     </ScalarVariable>
-    <!-- index 60 -->
+    <!-- index 63 -->
     <ScalarVariable name="floater_mass" valueReference="227" description="Floater mass (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="5"/>
     </ScalarVariable>
-    <!-- index 61 -->
+    <!-- index 64 -->
     <ScalarVariable name="mount_x" valueReference="228" description="Body x of joint 1 on the floater" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0"/>
     </ScalarVariable>
-    <!-- index 62 -->
+    <!-- index 65 -->
     <ScalarVariable name="mount_z" valueReference="229" description="Body z of joint 1 on the floater (z down)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.1"/>
     </ScalarVariable>
-    <!-- index 63 -->
+    <!-- index 66 -->
     <ScalarVariable name="link_length_1" valueReference="230" description="Length of link 1 (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.3"/>
     </ScalarVariable>
-    <!-- index 64 -->
+    <!-- index 67 -->
     <ScalarVariable name="link_length_2" valueReference="231" description="Length of link 2 (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.2"/>
     </ScalarVariable>
-    <!-- index 65 -->
+    <!-- index 68 -->
     <ScalarVariable name="link_length_3" valueReference="232" description="Length of link 3 (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0.18"/>
     </ScalarVariable>
-    <!-- index 66 -->
+    <!-- index 69 -->
     <ScalarVariable name="link_mass_1" valueReference="233" description="Mass of link 1 (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="3"/>
     </ScalarVariable>
-    <!-- index 67 -->
+    <!-- index 70 -->
     <ScalarVariable name="link_mass_2" valueReference="234" description="Mass of link 2 (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="2"/>
     </ScalarVariable>
-    <!-- index 68 -->
+    <!-- index 71 -->
     <ScalarVariable name="link_mass_3" valueReference="235" description="Mass of link 3 (Table 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="2"/>
     </ScalarVariable>
-    <!-- index 69 -->
+    <!-- index 72 -->
     <ScalarVariable name="q_min_1" valueReference="236" description="Lower limit of joint 1" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="-1.5707963267948966"/>
     </ScalarVariable>
-    <!-- index 70 -->
+    <!-- index 73 -->
     <ScalarVariable name="q_min_2" valueReference="237" description="Lower limit of joint 2" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="-2.6179938779914944"/>
     </ScalarVariable>
-    <!-- index 71 -->
+    <!-- index 74 -->
     <ScalarVariable name="q_min_3" valueReference="238" description="Lower limit of joint 3" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="-2.6179938779914944"/>
     </ScalarVariable>
-    <!-- index 72 -->
+    <!-- index 75 -->
     <ScalarVariable name="q_max_1" valueReference="239" description="Upper limit of joint 1" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="1.5707963267948966"/>
     </ScalarVariable>
-    <!-- index 73 -->
+    <!-- index 76 -->
     <ScalarVariable name="q_max_2" valueReference="240" description="Upper limit of joint 2" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="2.6179938779914944"/>
     </ScalarVariable>
-    <!-- index 74 -->
+    <!-- index 77 -->
     <ScalarVariable name="q_max_3" valueReference="241" description="Upper limit of joint 3" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="2.6179938779914944"/>
     </ScalarVariable>
-    <!-- index 75 -->
+    <!-- index 78 -->
     <ScalarVariable name="qd_max_1" valueReference="242" description="Speed limit of joint 1 (symmetric)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="1.5"/>
     </ScalarVariable>
-    <!-- index 76 -->
+    <!-- index 79 -->
     <ScalarVariable name="qd_max_2" valueReference="243" description="Speed limit of joint 2 (symmetric)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="1.5"/>
     </ScalarVariable>
-    <!-- index 77 -->
+    <!-- index 80 -->
     <ScalarVariable name="qd_max_3" valueReference="244" description="Speed limit of joint 3 (symmetric)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="1.5"/>
     </ScalarVariable>
-    <!-- index 78 -->
+    <!-- index 81 -->
     <ScalarVariable name="payload_mass" valueReference="245" description="Payload mass held at the end-effector" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg" start="0"/>
     </ScalarVariable>
-    <!-- index 79 -->
+    <!-- index 82 -->
     <ScalarVariable name="payload_inertia" valueReference="246" description="Payload inertia about its own centre of mass, axis body y" causality="parameter" variability="fixed" initial="exact">
       <Real unit="kg.m2" start="0"/>
     </ScalarVariable>
-    <!-- index 80 -->
+    <!-- index 83 -->
     <ScalarVariable name="qdd_max_1" valueReference="247" description="Acceleration limit of joint 1 (symmetric)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s2" start="2"/>
     </ScalarVariable>
-    <!-- index 81 -->
+    <!-- index 84 -->
     <ScalarVariable name="qdd_max_2" valueReference="248" description="Acceleration limit of joint 2 (symmetric)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s2" start="2"/>
     </ScalarVariable>
-    <!-- index 82 -->
+    <!-- index 85 -->
     <ScalarVariable name="qdd_max_3" valueReference="249" description="Acceleration limit of joint 3 (symmetric)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s2" start="2"/>
     </ScalarVariable>
-    <!-- index 83 -->
+    <!-- index 86 -->
     <ScalarVariable name="task_accel" valueReference="250" description="Deceleration the task feedback plans with: feedback speed capped at sqrt(2 task_accel |e|)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m/s2" start="0.2"/>
     </ScalarVariable>
-    <!-- index 84 -->
+    <!-- index 87 -->
     <ScalarVariable name="braking_share" valueReference="251" description="Share of the joints&apos; acceleration limits the self-motion plans its braking with when it approaches the ZMP target, in (0, 1]" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0.5"/>
     </ScalarVariable>
-    <!-- index 85 -->
-    <ScalarVariable name="traj_return_time" valueReference="252" description="Time at which the internal line is run back, end to start (and the ZMP target from delta_x_end back to delta_x), used when traj_return = 1; not before traj_start_time + traj_duration" causality="parameter" variability="fixed" initial="exact">
+    <!-- index 88 -->
+    <ScalarVariable name="servo_lead_1" valueReference="252" description="Servo lead of joint 1: q_cmd_1 is sent ahead of the internal model by servo_lead_1 * qd_cmd_1 (the servo&apos;s ramp lag 2 zeta / omega plus the transport delay; 0 for a servo with velocity feed-forward)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="s" start="0"/>
+    </ScalarVariable>
+    <!-- index 89 -->
+    <ScalarVariable name="servo_lead_2" valueReference="253" description="Servo lead of joint 2 (as servo_lead_1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="s" start="0"/>
+    </ScalarVariable>
+    <!-- index 90 -->
+    <ScalarVariable name="servo_lead_3" valueReference="254" description="Servo lead of joint 3 (as servo_lead_1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="s" start="0"/>
+    </ScalarVariable>
+    <!-- index 91 -->
+    <ScalarVariable name="pitch_est_crossover" valueReference="255" description="Pitch estimator: crossover frequency k_p; the estimate follows pitch_meas below it and the integrated pitch_rate_meas above" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="rad/s" start="2"/>
+    </ScalarVariable>
+    <!-- index 92 -->
+    <ScalarVariable name="pitch_est_bias_gain" valueReference="256" description="Pitch estimator: gain k_i of the gyro-bias integrator; 0 switches the bias estimate off" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="1/s2" start="0.5"/>
+    </ScalarVariable>
+    <!-- index 93 -->
+    <ScalarVariable name="pitch_est_rate_cutoff" valueReference="257" description="Pitch estimator: cut-off frequency of the low-pass on the bias-corrected pitch rate" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="rad/s" start="20"/>
+    </ScalarVariable>
+    <!-- index 94 -->
+    <ScalarVariable name="traj_return_time" valueReference="258" description="Time at which the internal line is run back, end to start (and the ZMP target from delta_x_end back to delta_x), used when traj_return = 1; not before traj_start_time + traj_duration" causality="parameter" variability="fixed" initial="exact">
       <Real unit="s" start="48"/>
     </ScalarVariable>
-    <!-- index 86 -->
-    <ScalarVariable name="delta_x_end" valueReference="253" description="ZMP target at the end of the internal motion, used when zmp_schedule = 1: the target moves from delta_x to it on the line&apos;s cubic timing (modes 0 and 1, trajectory_source = 0)" causality="parameter" variability="fixed" initial="exact">
+    <!-- index 95 -->
+    <ScalarVariable name="delta_x_end" valueReference="259" description="ZMP target at the end of the internal motion, used when zmp_schedule = 1: the target moves from delta_x to it on the line&apos;s cubic timing (modes 0 and 1, trajectory_source = 0)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="m" start="0"/>
     </ScalarVariable>
   </ModelVariables>
@@ -443,6 +482,8 @@
       <Unknown index="24" dependencies="1 2 3 4 5 6 7 8 9"/>
       <Unknown index="25" dependencies="1 2 3 4"/>
       <Unknown index="26" dependencies="1 2 3 4 5 6 7 8 9"/>
+      <Unknown index="27" dependencies="1 2 3 4 5 6 7 8 9"/>
+      <Unknown index="28" dependencies="1 2 3 4 5 6 7 8 9"/>
     </Outputs>
     <InitialUnknowns>
       <Unknown index="10"/>
@@ -462,6 +503,8 @@
       <Unknown index="24"/>
       <Unknown index="25"/>
       <Unknown index="26"/>
+      <Unknown index="27"/>
+      <Unknown index="28"/>
     </InitialUnknowns>
   </ModelStructure>
 </fmiModelDescription>

@@ -207,6 +207,14 @@ pub struct ControllerConfig {
     /// it approaches the ZMP target (`redundancy::Approach`) \[1\], in (0, 1]. The rest of the
     /// acceleration budget is left to the task and to changes of direction.
     pub braking_share: f64,
+    /// The servos' velocity lag per joint \[s\]: each `q_cmd_i` output is sent ahead of the
+    /// internal model by `servo_lead_i qd_cmd_i` (clamped into the joint's limits). A position
+    /// servo of natural frequency omega and damping ratio zeta follows a ramp `2 zeta / omega`
+    /// behind; the lead adds the command's transport delay to that. Default 0: servos that
+    /// follow their command (the ideal plant, servos with velocity feed-forward).
+    /// [`DYNAMIXEL_SERVO_LEAD`] is the plant FMU's Dynamixel-like servo; the HIL configs set
+    /// it. `docs/closed-loop.md` says how to measure it on a rig.
+    pub servo_lead: Vec<f64>,
 }
 
 impl Default for ControllerConfig {
@@ -223,6 +231,38 @@ impl Default for ControllerConfig {
             lambda_max: 0.04,
             internal_step: 0.001,
             braking_share: 0.5,
+            servo_lead: vec![0.0; 3],
+        }
+    }
+}
+
+/// The servo lead of the plant FMU's default, Dynamixel-like servo \[s\]: its ramp lag
+/// `2 zeta / omega` (20 rad/s, zeta = 1: 0.1 s) and one 1 ms control step of transport delay.
+pub const DYNAMIXEL_SERVO_LEAD: f64 = 0.101;
+
+/// The pitch estimator (see `pitch_estimator`): a complementary filter of the IMU's pitch and
+/// rate whose output the controller uses in place of the raw measurements.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PitchEstimatorConfig {
+    /// On (the default) or off (the raw IMU values are used).
+    pub enabled: bool,
+    /// Crossover frequency `k_p` \[rad/s\]: below it the estimate follows the IMU's pitch,
+    /// above it the integrated rate. Positive.
+    pub crossover: f64,
+    /// Gain `k_i` of the gyro-bias integrator \[1/s^2\]; 0 switches the bias estimate off.
+    pub bias_gain: f64,
+    /// Cut-off of the low-pass on the bias-corrected rate \[rad/s\]. Positive.
+    pub rate_cutoff: f64,
+}
+
+impl Default for PitchEstimatorConfig {
+    fn default() -> Self {
+        PitchEstimatorConfig {
+            enabled: true,
+            crossover: 2.0,
+            bias_gain: 0.5,
+            rate_cutoff: 20.0,
         }
     }
 }
@@ -504,6 +544,8 @@ pub struct Config {
     pub trajectory: TrajectoryConfig,
     /// Pitch-control law.
     pub pitch_control: PitchControlConfig,
+    /// Pitch estimator.
+    pub pitch_estimator: PitchEstimatorConfig,
     /// Reference simulation.
     pub simulation: SimulationConfig,
 }
@@ -535,6 +577,7 @@ impl Default for Config {
             controller: ControllerConfig::default(),
             trajectory: TrajectoryConfig::default(),
             pitch_control: PitchControlConfig::default(),
+            pitch_estimator: PitchEstimatorConfig::default(),
             simulation: SimulationConfig::default(),
         }
     }
@@ -625,6 +668,23 @@ impl Config {
                 format!("must be at most 1, got {}", c.braking_share),
             ));
         }
+        if c.servo_lead.len() != self.links.len() {
+            return Err(ConfigError::invalid(
+                "controller.servo_lead",
+                format!(
+                    "needs one lead per link ({}), got {}",
+                    self.links.len(),
+                    c.servo_lead.len()
+                ),
+            ));
+        }
+        for (i, lead) in c.servo_lead.iter().enumerate() {
+            non_negative(&format!("controller.servo_lead[{i}]"), *lead)?;
+        }
+        let e = &self.pitch_estimator;
+        positive("pitch_estimator.crossover", e.crossover)?;
+        non_negative("pitch_estimator.bias_gain", e.bias_gain)?;
+        positive("pitch_estimator.rate_cutoff", e.rate_cutoff)?;
 
         let t = &self.trajectory;
         for (k, v) in t.start.iter().enumerate() {

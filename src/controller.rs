@@ -8,8 +8,14 @@
 //! the earth frame with the floater's pitch rate fed forward when the reference is); add the
 //! null-space gradient of eq. (15) in RR and pitch-feedback modes, shaped to approach the ZMP
 //! target without overshoot; resolve within the speed, acceleration and position limits of the
-//! total motion; integrate `q_cmd += qd dt`. Outputs refer to the end of the step, except `ee`,
+//! total motion; integrate `q += qd dt`. Outputs refer to the end of the step, except `ee`,
 //! `ee_error` and `x_zmp_meas`, which come from the measured joints.
+//!
+//! Two things stand between the measurements and this law, and between it and the servos. The
+//! IMU's pitch and rate pass through the pitch estimator (`pitch_estimator`) once per
+//! communication step; every use of "the measured pitch" below is its output. The joint
+//! command sent out is the internal model's angle plus `servo_lead * qd` (clamped into the
+//! limits): a position servo follows a ramp with a lag, and the lead cancels it.
 //!
 //! No allocation and no I/O: every type here is fixed-size and `Copy`.
 
@@ -21,6 +27,7 @@ use crate::config::{Config, ConfigError, Frame, Mode, TrajectorySource};
 use crate::kinematics::{body_to_earth, Chain, Pose};
 use crate::performance::IndexParams;
 use crate::pitch_control::PitchController;
+use crate::pitch_estimator::{EstimatorState, PitchEstimator};
 use crate::redundancy::{
     self, Approach, Damping, Flags, JointBounds, JointState, NullSpaceTerm, Resolution,
 };
@@ -212,7 +219,8 @@ impl<const N: usize> Inputs<N> {
 /// Commands and monitoring signals, as the FMU's outputs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Outputs<const N: usize> {
-    /// Commanded joint angles `q_cmd_i` \[rad\].
+    /// Joint angles sent to the servos `q_cmd_i`: the internal model's angles plus
+    /// `servo_lead_i qd_cmd_i`, within the joint limits \[rad\].
     pub q_cmd: [f64; N],
     /// Commanded joint rates `qd_cmd_i` \[rad/s\].
     pub qd_cmd: [f64; N],
@@ -233,6 +241,10 @@ pub struct Outputs<const N: usize> {
     pub ee_error: f64,
     /// Smallest singular value of the 2 x N position Jacobian at `q_cmd` \[m\].
     pub sigma_min: f64,
+    /// The pitch estimator's pitch, what the law used (the IMU's pitch when it is off) \[rad\].
+    pub pitch_est: f64,
+    /// The pitch estimator's pitch rate \[rad/s\].
+    pub pitch_rate_est: f64,
     /// [`Flags`] bits.
     pub status: u32,
 }
@@ -250,6 +262,8 @@ impl<const N: usize> Default for Outputs<N> {
             ee_des: [0.0; 2],
             ee_error: 0.0,
             sigma_min: 0.0,
+            pitch_est: 0.0,
+            pitch_rate_est: 0.0,
             status: 0,
         }
     }
@@ -260,7 +274,7 @@ impl<const N: usize> Default for Outputs<N> {
 pub struct ControllerState<const N: usize> {
     /// Time of the last completed step \[s\].
     pub time: f64,
-    /// Commanded joint angles \[rad\].
+    /// The internal model's joint angles (the command before the servo lead) \[rad\].
     pub q_cmd: [f64; N],
     /// The joint rates of the last internal step \[rad/s\] (the acceleration limit's reference).
     pub qd_prev: [f64; N],
@@ -276,6 +290,8 @@ pub struct ControllerState<const N: usize> {
     pub external_ref_vel: [f64; 2],
     /// Whether `external_ref` holds a sample yet.
     pub external_ref_valid: bool,
+    /// The pitch estimator's state.
+    pub estimator: EstimatorState,
     /// The outputs of the last step.
     pub outputs: Outputs<N>,
 }
@@ -389,6 +405,7 @@ impl<const N: usize> Default for ControllerState<N> {
             external_ref: [0.0; 2],
             external_ref_vel: [0.0; 2],
             external_ref_valid: false,
+            estimator: EstimatorState::default(),
             outputs: Outputs::default(),
         }
     }
@@ -409,6 +426,8 @@ impl<const N: usize> ControllerState<N> {
         self.external_ref.iter().for_each(|&x| put(x));
         self.external_ref_vel.iter().for_each(|&x| put(x));
         put(if self.external_ref_valid { 1.0 } else { 0.0 });
+        let e = &self.estimator;
+        [e.pitch, e.bias, e.rate].into_iter().for_each(&mut put);
         o.q_cmd.iter().for_each(|&x| put(x));
         o.qd_cmd.iter().for_each(|&x| put(x));
         let mut scalars = *o;
@@ -443,6 +462,11 @@ impl<const N: usize> ControllerState<N> {
             1.0 => true,
             _ => return None,
         };
+        s.estimator = EstimatorState {
+            pitch: next()?,
+            bias: next()?,
+            rate: next()?,
+        };
         let o = &mut s.outputs;
         array(&mut next, &mut o.q_cmd)?;
         array(&mut next, &mut o.qd_cmd)?;
@@ -459,7 +483,7 @@ impl<const N: usize> ControllerState<N> {
 }
 
 /// The scalar outputs, in the order of the state's word layout.
-fn output_scalars<const N: usize>(o: &mut Outputs<N>) -> [&mut f64; 10] {
+fn output_scalars<const N: usize>(o: &mut Outputs<N>) -> [&mut f64; 12] {
     let [ee_x, ee_z] = &mut o.ee;
     let [des_x, des_z] = &mut o.ee_des;
     [
@@ -473,6 +497,8 @@ fn output_scalars<const N: usize>(o: &mut Outputs<N>) -> [&mut f64; 10] {
         des_z,
         &mut o.ee_error,
         &mut o.sigma_min,
+        &mut o.pitch_est,
+        &mut o.pitch_rate_est,
     ]
 }
 
@@ -505,6 +531,9 @@ pub struct Controller<const N: usize> {
     zmp_target: Option<OutAndBack<1>>,
     delta_x: f64,
     pitch: PitchController,
+    estimator: PitchEstimator,
+    /// `servo_lead_i` \[s\].
+    servo_lead: SVector<f64, N>,
     state: ControllerState<N>,
     poses: Poses<N>,
     /// `(t, reference position at t)` of the last step's end: derived data, like `poses`.
@@ -573,6 +602,8 @@ impl<const N: usize> Controller<N> {
             }),
             delta_x: c.delta_x,
             pitch: PitchController::new(config.pitch_control),
+            estimator: PitchEstimator::new(config.pitch_estimator),
+            servo_lead: SVector::from_fn(|i, _| c.servo_lead[i]),
             state: ControllerState::default(),
             poses: Poses::at(&chain, &[0.0; N]),
             last_reference: (f64::NAN, Vector2::zeros()),
@@ -600,7 +631,10 @@ impl<const N: usize> Controller<N> {
     pub fn initialize(&mut self, t0: f64, inputs: &Inputs<N>) -> Result<&Outputs<N>, StepError> {
         check_time("t0", t0)?;
         inputs.check()?;
+        self.estimator
+            .initialize(inputs.pitch_meas, inputs.pitch_rate_meas);
         self.state = ControllerState::default();
+        self.state.estimator = self.estimator.state();
         self.state.time = t0;
         for i in 0..N {
             self.state.q_cmd[i] =
@@ -678,6 +712,7 @@ impl<const N: usize> Controller<N> {
             s.external_ref = inputs.ee_ref;
             s.external_ref_valid = true;
         }
+        let inputs = &self.estimate(inputs, h);
         let dt = h / n;
         let steps = n as u64;
         let mut flags = Flags::default();
@@ -694,6 +729,20 @@ impl<const N: usize> Controller<N> {
         }
         self.state.time = t + h;
         Ok(&self.state.outputs)
+    }
+
+    /// The inputs with the IMU's pitch and rate replaced by the estimator's, which takes the
+    /// measurements held over `h`.
+    fn estimate(&mut self, inputs: &Inputs<N>, h: f64) -> Inputs<N> {
+        let (pitch, rate) = self
+            .estimator
+            .update(inputs.pitch_meas, inputs.pitch_rate_meas, h);
+        self.state.estimator = self.estimator.state();
+        Inputs {
+            pitch_meas: pitch,
+            pitch_rate_meas: rate,
+            ..*inputs
+        }
     }
 
     /// The desired EE position and velocity at `t`, in the trajectory's frame.
@@ -735,10 +784,10 @@ impl<const N: usize> Controller<N> {
         )
     }
 
-    /// One internal step from `t` to `t + dt`: the controller's real-time core (benchmarked).
-    /// It updates the commanded configuration but not the outputs, which [`Controller::advance`]
-    /// computes once per communication step. Refuses what `advance` refuses (but takes any
-    /// `dt > 0`, with no sub-steps), changing nothing.
+    /// One internal step from `t` to `t + dt`: the controller's real-time core (benchmarked),
+    /// the pitch estimator's update included. It updates the commanded configuration but not
+    /// the outputs, which [`Controller::advance`] computes once per communication step. Refuses
+    /// what `advance` refuses (but takes any `dt > 0`, with no sub-steps), changing nothing.
     pub fn step(
         &mut self,
         t: f64,
@@ -751,6 +800,7 @@ impl<const N: usize> Controller<N> {
             check_step("dt", dt)?;
             inputs.check()?;
         }
+        let inputs = &self.estimate(inputs, dt);
         Ok(self.step_unchecked(t, dt, inputs))
     }
 
@@ -945,8 +995,12 @@ impl<const N: usize> Controller<N> {
             }
         };
         let sigma_min = redundancy::smallest_singular_value(&self.chain.ee_jacobian(pose));
+        let sent = q + self.servo_lead.component_mul(&step.qd);
+        let sent = SVector::<f64, N>::from_fn(|i, _| {
+            sent[i].clamp(self.bounds.q_min[i], self.bounds.q_max[i])
+        });
         Outputs {
-            q_cmd: (*q).into(),
+            q_cmd: sent.into(),
             qd_cmd: step.qd.into(),
             x_zmp,
             x_zmp_meas,
@@ -956,6 +1010,8 @@ impl<const N: usize> Controller<N> {
             ee_des: ee_des.into(),
             ee_error,
             sigma_min,
+            pitch_est: inputs.pitch_meas,
+            pitch_rate_est: inputs.pitch_rate_meas,
             status: step.flags.0,
         }
     }
@@ -970,6 +1026,7 @@ impl<const N: usize> Controller<N> {
         let mut s = self.state;
         s.pitch_integral = self.pitch.integral();
         s.pitch_offset = self.pitch.offset();
+        s.estimator = self.estimator.state();
         s
     }
 
@@ -978,6 +1035,7 @@ impl<const N: usize> Controller<N> {
         self.state = *state;
         self.pitch.set_integral(state.pitch_integral);
         self.pitch.set_offset(state.pitch_offset);
+        self.estimator.set_state(state.estimator);
         self.poses = Poses::at(&self.chain, &self.state.q_cmd);
         self.last_reference = (f64::NAN, Vector2::zeros());
     }

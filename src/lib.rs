@@ -17,6 +17,7 @@ pub mod controller;
 pub mod kinematics;
 pub mod performance;
 pub mod pitch_control;
+pub mod pitch_estimator;
 pub mod redundancy;
 pub mod simulation;
 pub mod trajectory;

@@ -1,5 +1,5 @@
-//! The reference simulation: ideal joint servos (`q_meas = q_cmd` of the previous step), a fixed
-//! step (1 kHz by default), and the floater's pitch either held (the paper's Section IV) or moved
+//! The reference simulation: ideal joint servos (`q_meas = q_cmd` of the previous step, so no
+//! servo lead: `controller.servo_lead` is taken as zero here), a fixed step (1 kHz by default), and the floater's pitch either held (the paper's Section IV) or moved
 //! by the hydrostatic pitch model of `[simulation.hydrostatic]` (its Section V.2). It runs the
 //! same [`Controller`] the FMU wraps, so its figures are what the FMU must reproduce.
 
@@ -223,6 +223,12 @@ pub fn run(config: &Config, mode: Mode) -> Result<Run, ConfigError> {
     let mut config = config.clone();
     config.controller.mode = mode;
     config.validate()?;
+    // Ideal servos follow the command exactly: a lead would only move them ahead of the model.
+    config
+        .controller
+        .servo_lead
+        .iter_mut()
+        .for_each(|l| *l = 0.0);
     let chain = Chain::<3>::from_config(&config)?;
     let sim = config.simulation.clone();
     let q0 = start_configuration(&config)?;

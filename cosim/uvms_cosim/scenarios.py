@@ -123,9 +123,25 @@ def two_link_ik(x: float, z: float, q1: float, c: Dict[str, float], elbow: float
     return q1, phi - q1, q3
 
 
-def controller_parameters(p: Plant) -> Dict[str, float]:
-    """What the controller's model is told of the plant `p`: only a payload it knows of."""
-    return {"payload_mass": p.payload} if p.payload and p.payload_in_model else {}
+def servo_lead(plant_defaults: Dict[str, float], i: int, h: float) -> float:
+    """The lead that cancels the realistic servo's lag on joint i [s]: its ramp lag
+    2 zeta / omega (from the plant FMU's own servo parameters) and the one communication
+    step `h` by which the Jacobi master delays the command."""
+    zeta = plant_defaults[f"servo_damping_ratio_{i}"]
+    omega = plant_defaults[f"servo_natural_frequency_{i}"]
+    return 2.0 * zeta / omega + h
+
+
+def controller_parameters(p: Plant, plant_defaults: Dict[str, float], h: float) -> Dict[str, float]:
+    """What the controller is told of the plant `p`: a payload it knows of, and on the
+    realistic plant its servos' lag (`servo_lead_i`; the ideal plant's servos feed the
+    velocity command forward themselves and need none, the controller's default)."""
+    out: Dict[str, float] = {}
+    if p.payload and p.payload_in_model:
+        out["payload_mass"] = p.payload
+    if p.realistic:
+        out.update({f"servo_lead_{i}": servo_lead(plant_defaults, i, h) for i in (1, 2, 3)})
+    return out
 
 
 def _controller_start(q0) -> Dict[str, float]:
@@ -140,7 +156,8 @@ def section_iv(method: str, plant: Plant, controller_defaults: Dict[str, float],
                plant_defaults: Dict[str, float], t_end: float = 6.0, h: float = 1e-3) -> System:
     """Section IV / V.1: PI or RR from the controller FMU's own start configuration."""
     q0 = [controller_defaults[f"q_meas_{i}"] for i in (1, 2, 3)]
-    ctl = {"mode": METHODS[method], **_controller_start(q0), **controller_parameters(plant)}
+    ctl = {"mode": METHODS[method], **_controller_start(q0),
+           **controller_parameters(plant, plant_defaults, h)}
     pl = {**plant_parameters(plant, plant_defaults), "buoyancy_x": 0.0, **_plant_start(q0)}
     return System(controller=ctl, plant=pl, t_end=t_end, h=h)
 
@@ -184,7 +201,7 @@ def pitch_experiment(method: str, plant: Plant, controller_defaults: Dict[str, f
     else:
         raise ValueError(f"the pitch experiment runs RR or pitch_feedback, not {method}")
     ctl.update(_controller_start(q0))
-    ctl.update(controller_parameters(plant))
+    ctl.update(controller_parameters(plant, plant_defaults, h))
     pl = {**plant_parameters(plant, plant_defaults), **_plant_start(q0)}
     return System(controller=ctl, plant=pl, inputs=inputs, t_end=t_end, h=h)
 

@@ -101,9 +101,12 @@ impl UvmsZmp {
     /// An output by value reference (the caller checked the range).
     fn output(&self, vr: u32) -> f64 {
         let Some(o) = self.outputs() else {
-            // Before initialization ends: commands follow the measurements, the rest is zero.
+            // Before initialization ends: commands and estimates follow the measurements, the
+            // rest is zero.
             return match vr {
                 100..=102 => self.inputs.q_meas[(vr - 100) as usize],
+                VR_PITCH_EST => self.inputs.pitch_meas,
+                VR_PITCH_RATE_EST => self.inputs.pitch_rate_meas,
                 _ => 0.0,
             };
         };
@@ -120,6 +123,8 @@ impl UvmsZmp {
             VR_SIGMA_MIN => o.sigma_min,
             VR_ZMP_TARGET => o.delta_x,
             VR_X_ZMP_MEAS => o.x_zmp_meas,
+            VR_PITCH_EST => o.pitch_est,
+            VR_PITCH_RATE_EST => o.pitch_rate_est,
             _ => f64::NAN,
         }
     }

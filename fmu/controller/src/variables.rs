@@ -21,7 +21,7 @@ pub const VR_EE_Z_REF: u32 = 6;
 pub const VR_PITCH_REF: u32 = 7;
 pub const VR_DELTA_X_REF: u32 = 8;
 
-/// Real outputs, value references 100..=115.
+/// Real outputs, value references 100..=117.
 pub const VR_Q_CMD: [u32; 3] = [100, 101, 102];
 pub const VR_QD_CMD: [u32; 3] = [103, 104, 105];
 pub const VR_X_ZMP: u32 = 106;
@@ -34,8 +34,10 @@ pub const VR_EE_ERROR: u32 = 112;
 pub const VR_SIGMA_MIN: u32 = 113;
 pub const VR_ZMP_TARGET: u32 = 114;
 pub const VR_X_ZMP_MEAS: u32 = 115;
+pub const VR_PITCH_EST: u32 = 116;
+pub const VR_PITCH_RATE_EST: u32 = 117;
 /// The Real outputs are exactly `VR_Q_CMD[0]..=VR_REAL_OUTPUT_LAST`.
-pub const VR_REAL_OUTPUT_LAST: u32 = VR_X_ZMP_MEAS;
+pub const VR_REAL_OUTPUT_LAST: u32 = VR_PITCH_RATE_EST;
 
 /// Integer parameters: `INT_PARAMS\[i\]` has value reference `i`.
 pub const VR_MODE: u32 = 0;
@@ -44,6 +46,7 @@ pub const VR_TRAJECTORY_FRAME: u32 = 2;
 pub const VR_TRAJ_RETURN: u32 = 3;
 pub const VR_PITCH_DELTA_X0_SOURCE: u32 = 4;
 pub const VR_ZMP_SCHEDULE: u32 = 5;
+pub const VR_PITCH_ESTIMATOR: u32 = 6;
 /// The Integer output.
 pub const VR_CONTROLLER_STATUS: u32 = 100;
 
@@ -498,6 +501,48 @@ pub const PARAMS: &[Param] = &[
         "Share of the joints' acceleration limits the self-motion plans its braking with when it approaches the ZMP target, in (0, 1]",
         |c| c.controller.braking_share
     ),
+    param!(
+        "servo_lead_1",
+        "s",
+        "controller.servo_lead[0]",
+        "Servo lead of joint 1: q_cmd_1 is sent ahead of the internal model by servo_lead_1 * qd_cmd_1 (the servo's ramp lag 2 zeta / omega plus the transport delay; 0 for a servo with velocity feed-forward)",
+        |c| c.controller.servo_lead[0]
+    ),
+    param!(
+        "servo_lead_2",
+        "s",
+        "controller.servo_lead[1]",
+        "Servo lead of joint 2 (as servo_lead_1)",
+        |c| c.controller.servo_lead[1]
+    ),
+    param!(
+        "servo_lead_3",
+        "s",
+        "controller.servo_lead[2]",
+        "Servo lead of joint 3 (as servo_lead_1)",
+        |c| c.controller.servo_lead[2]
+    ),
+    param!(
+        "pitch_est_crossover",
+        "rad/s",
+        "pitch_estimator.crossover",
+        "Pitch estimator: crossover frequency k_p; the estimate follows pitch_meas below it and the integrated pitch_rate_meas above",
+        |c| c.pitch_estimator.crossover
+    ),
+    param!(
+        "pitch_est_bias_gain",
+        "1/s2",
+        "pitch_estimator.bias_gain",
+        "Pitch estimator: gain k_i of the gyro-bias integrator; 0 switches the bias estimate off",
+        |c| c.pitch_estimator.bias_gain
+    ),
+    param!(
+        "pitch_est_rate_cutoff",
+        "rad/s",
+        "pitch_estimator.rate_cutoff",
+        "Pitch estimator: cut-off frequency of the low-pass on the bias-corrected pitch rate",
+        |c| c.pitch_estimator.rate_cutoff
+    ),
     Param {
         name: "traj_return_time",
         unit: "s",
@@ -631,6 +676,21 @@ pub const INT_PARAMS: &[IntParam] = &[
         |p| p.config.trajectory.delta_x_end,
         p.delta_x_end
     ),
+    IntParam {
+        name: "pitch_estimator",
+        path: "pitch_estimator.enabled",
+        max: 1,
+        description: "1 = the law uses the pitch estimator's pitch and rate (a complementary filter of pitch_meas and pitch_rate_meas, parameters pitch_est_*), 0 = the raw inputs",
+        values: "0 (raw IMU values) or 1 (the estimator)",
+        get: |p| i32::from(p.config.pitch_estimator.enabled),
+        set: |p, v| match v {
+            0 | 1 => {
+                p.config.pitch_estimator.enabled = v == 1;
+                true
+            }
+            _ => false,
+        },
+    },
 ];
 
 /// The Integer parameter behind a value reference.
@@ -733,6 +793,7 @@ pub fn units() -> Vec<Unit> {
         Unit::mechanical("m", 0, 1, 0, 0),
         Unit::mechanical("1/m2", 0, -2, 0, 0),
         Unit::mechanical("1/s", 0, 0, -1, 0),
+        Unit::mechanical("1/s2", 0, 0, -2, 0),
         Unit::mechanical("s", 0, 0, 1, 0),
         Unit::mechanical("m/s2", 0, 1, -2, 0),
         Unit::mechanical("kg", 1, 0, 0, 0),
@@ -812,9 +873,9 @@ pub fn variables(defaults: &Parameters) -> Vec<Variable> {
             VR_Q_CMD[i],
             "rad",
             [
-                "Commanded angle of joint 1",
-                "Commanded angle of joint 2",
-                "Commanded angle of joint 3",
+                "Angle sent to joint 1's servo: the internal model's angle plus servo_lead_1 * qd_cmd_1, within the joint limits",
+                "Angle sent to joint 2's servo (as q_cmd_1)",
+                "Angle sent to joint 3's servo (as q_cmd_1)",
             ][i],
         ));
     }
@@ -824,9 +885,9 @@ pub fn variables(defaults: &Parameters) -> Vec<Variable> {
             VR_QD_CMD[i],
             "rad/s",
             [
-                "Commanded rate of joint 1",
-                "Commanded rate of joint 2",
-                "Commanded rate of joint 3",
+                "Commanded rate of joint 1: the internal model's rate over the last internal step",
+                "Commanded rate of joint 2 (as qd_cmd_1)",
+                "Commanded rate of joint 3 (as qd_cmd_1)",
             ][i],
         ));
     }
@@ -834,7 +895,7 @@ pub fn variables(defaults: &Parameters) -> Vec<Variable> {
         "x_zmp",
         VR_X_ZMP,
         "m",
-        "ZMP x of the commanded joints q_cmd at the measured pitch, quasi-static eq. (11), earth-frame x from the floater's CG: what the controller drives to zmp_target",
+        "ZMP x of the internal model's joints at the estimated pitch (pitch_est), quasi-static eq. (11), earth-frame x from the floater's CG: what the controller drives to zmp_target",
     ));
     v.push(out("xi", VR_XI, "1", "The performance index (15)"));
     // What depends on the measured joints and pitch only.
@@ -892,10 +953,22 @@ pub fn variables(defaults: &Parameters) -> Vec<Variable> {
             "x_zmp_meas",
             VR_X_ZMP_MEAS,
             "m",
-            "ZMP x of the measured joints q_meas at the measured pitch (as x_zmp): what the rig does",
+            "ZMP x of the measured joints q_meas at the estimated pitch (as x_zmp): what the rig does",
         )
         .with_dependencies(measured),
     );
+    v.push(out(
+        "pitch_est",
+        VR_PITCH_EST,
+        "rad",
+        "The pitch the law used: the pitch estimator's output (pitch_estimator = 1) or pitch_meas",
+    ));
+    v.push(out(
+        "pitch_rate_est",
+        VR_PITCH_RATE_EST,
+        "rad/s",
+        "The pitch rate the law used: the estimator's low-passed, bias-corrected rate or pitch_rate_meas",
+    ));
     v.push(Variable::integer_output(
         "controller_status",
         VR_CONTROLLER_STATUS,
@@ -944,6 +1017,7 @@ mod tests {
                 ("traj_return", VR_TRAJ_RETURN),
                 ("pitch_delta_x0_source", VR_PITCH_DELTA_X0_SOURCE),
                 ("zmp_schedule", VR_ZMP_SCHEDULE),
+                ("pitch_estimator", VR_PITCH_ESTIMATOR),
             ]
         );
     }

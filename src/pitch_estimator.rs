@@ -1,0 +1,262 @@
+//! The pitch estimator: a complementary filter that fuses the IMU's pitch and pitch rate.
+//!
+//! The IMU's pitch is unbiased but noisy from sample to sample. Its rate is smooth to
+//! integrate but drifts with the gyro's bias. The filter integrates the rate and pulls the
+//! result towards the measured pitch at the crossover frequency `k_p`:
+//!
+//! ```text
+//! omega_hat' = omega_c (omega_m - b_hat - omega_hat)
+//! theta_hat' = omega_hat + k_p (theta_m - theta_hat)
+//! b_hat'     = -k_i (theta_m - theta_hat)
+//! ```
+//!
+//! Below `k_p` the estimate follows the measured pitch, above it the integrated rate. The bias
+//! integrator (`k_i`, 0 switches it off) removes a constant gyro bias; without it the bias
+//! leaves a steady pitch error of `b / k_p`.
+//!
+//! The rate is low-passed (at `omega_c`) before it is integrated. What the controller needs is
+//! an estimate that changes little from one step to the next: its null-space motion reacts to
+//! a change of x_zmp of a micrometre, and x_zmp moves 0.2 mm per milliradian of pitch. Raw
+//! gyro noise integrated moves the estimate `h sigma_rate` per step (5.6 microradians for the
+//! MTi at 1 kHz); low-passed first, ten times less. The price is a lag that grows with the
+//! pitch acceleration: for a clean IMU the error is `theta'' / (omega_c k_p)` at low
+//! frequency (the transfer function `s^2 / ((s + omega_c)(s + k_p))`), 0.8 mrad at the
+//! V.2 experiment's peak 0.033 rad/s^2.
+//!
+//! Each update is the implicit-Euler step of these equations over the step `h`. It is stable
+//! for any `h > 0`, and a step cut in two gives nearly the same result as one step.
+
+use crate::config::PitchEstimatorConfig;
+
+/// The filter's state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EstimatorState {
+    /// Estimated pitch \[rad\].
+    pub pitch: f64,
+    /// Estimated gyro bias \[rad/s\].
+    pub bias: f64,
+    /// Low-passed, bias-corrected pitch rate \[rad/s\].
+    pub rate: f64,
+}
+
+/// The estimator with its parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PitchEstimator {
+    params: PitchEstimatorConfig,
+    state: EstimatorState,
+}
+
+impl PitchEstimator {
+    /// An estimator with the given (validated) parameters, at zero.
+    pub fn new(params: PitchEstimatorConfig) -> Self {
+        PitchEstimator {
+            params,
+            state: EstimatorState::default(),
+        }
+    }
+
+    /// Whether the estimator is on; off, [`PitchEstimator::update`] passes the measurement through.
+    pub fn enabled(&self) -> bool {
+        self.params.enabled
+    }
+
+    /// Starts at the measured pitch and rate, with no bias.
+    pub fn initialize(&mut self, pitch: f64, rate: f64) {
+        self.state = EstimatorState {
+            pitch,
+            bias: 0.0,
+            rate,
+        };
+    }
+
+    /// The state, to save.
+    pub fn state(&self) -> EstimatorState {
+        self.state
+    }
+
+    /// Restores a saved state.
+    pub fn set_state(&mut self, state: EstimatorState) {
+        self.state = state;
+    }
+
+    /// Takes the measurements held over the step `h` (positive) and returns the estimated
+    /// `(pitch, rate)` at its end. Off, returns the measurements and keeps them as the state.
+    pub fn update(&mut self, pitch_meas: f64, rate_meas: f64, h: f64) -> (f64, f64) {
+        if !self.params.enabled {
+            self.initialize(pitch_meas, rate_meas);
+            return (pitch_meas, rate_meas);
+        }
+        let p = &self.params;
+        let s = &mut self.state;
+        // Implicit Euler on (theta_hat, b_hat) together: with e = theta_m - theta_hat_new,
+        //   theta_new = theta + h (omega_m - b_new + k_p e),  b_new = b - h k_i e.
+        // Substituting b_new gives theta_new in closed form.
+        let a = h * p.rate_cutoff;
+        s.rate = (s.rate + a * (rate_meas - s.bias)) / (1.0 + a);
+        let (kp, ki) = (p.crossover, p.bias_gain);
+        let denom = 1.0 + h * kp + h * h * ki;
+        let theta = (s.pitch + h * s.rate + (h * kp + h * h * ki) * pitch_meas) / denom;
+        let e = pitch_meas - theta;
+        s.bias -= h * ki * e;
+        s.pitch = theta;
+        (s.pitch, s.rate)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn on() -> PitchEstimatorConfig {
+        PitchEstimatorConfig {
+            enabled: true,
+            ..PitchEstimatorConfig::default()
+        }
+    }
+
+    /// A reproducible uniform noise in [-1, 1] (no dependency on a random crate here).
+    fn noise(state: &mut u64) -> f64 {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        (*state >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+
+    #[test]
+    fn off_passes_the_measurement_through() {
+        let mut e = PitchEstimator::new(PitchEstimatorConfig {
+            enabled: false,
+            ..PitchEstimatorConfig::default()
+        });
+        assert_eq!(e.update(0.3, -0.2, 1e-3), (0.3, -0.2));
+        assert_eq!(e.state().pitch, 0.3);
+    }
+
+    #[test]
+    fn a_clean_imu_is_followed_within_the_lag_of_the_transfer_function() {
+        // theta = A sin(w t) with its exact rate. The error's amplitude is
+        // |s^2 / ((s + omega_c)(s + k_p))| A at s = i w, plus the step's own O(h A w^2).
+        let c = on();
+        for w in [0.5, 2.0, 4.0] {
+            let mut e = PitchEstimator::new(c);
+            let (a, h) = (0.3, 1e-3);
+            e.initialize(0.0, a * w);
+            let mut worst: f64 = 0.0;
+            for k in 1..40_000 {
+                let t = k as f64 * h;
+                let (p, _) = e.update(a * (w * t).sin(), a * w * (w * t).cos(), h);
+                if t > 10.0 {
+                    worst = worst.max((p - a * (w * t).sin()).abs());
+                }
+            }
+            let gain = w * w
+                / ((w * w + c.rate_cutoff * c.rate_cutoff).sqrt()
+                    * (w * w + c.crossover * c.crossover).sqrt());
+            let bound = gain * a * 1.05 + 2.0 * h * a * w * w;
+            assert!(worst < bound, "w = {w}: worst {worst}, bound {bound}");
+            assert!(worst > 0.9 * gain * a, "w = {w}: the lag is the model's");
+        }
+    }
+
+    #[test]
+    fn the_estimate_moves_little_from_step_to_step() {
+        // The MTi's noise at 1 kHz: the step-to-step change of the estimate is a small share
+        // of the raw pitch's (sqrt(2) s_p) and of the integrated raw rate's (h s_r).
+        let c = on();
+        let (h, s_p, s_r) = (1e-3, 8.7e-4, 5.6e-3);
+        let mut e = PitchEstimator::new(c);
+        e.initialize(0.0, 0.0);
+        let mut rng = 0x2545_F491_4F6C_DD1Du64;
+        let uniform_std = 1.0 / 3f64.sqrt();
+        let (mut prev, mut sum2, mut n) = (0.0, 0.0, 0);
+        for k in 0..200_000 {
+            let (p, _) = e.update(
+                s_p * noise(&mut rng) / uniform_std,
+                s_r * noise(&mut rng) / uniform_std,
+                h,
+            );
+            if k > 20_000 {
+                sum2 += (p - prev) * (p - prev);
+                n += 1;
+            }
+            prev = p;
+        }
+        let step = (sum2 / n as f64).sqrt();
+        assert!(step < h * s_r / 2.0, "step-to-step {step}");
+        assert!(step < s_p / 100.0, "step-to-step {step}");
+    }
+
+    #[test]
+    fn a_constant_gyro_bias_is_removed() {
+        let mut e = PitchEstimator::new(on());
+        let bias = 0.01;
+        e.initialize(-0.2, bias);
+        // The slow root of s^2 + k_p s + k_i is about k_i / k_p (1/12 s by default): 300 s is
+        // 25 of its time constants.
+        for _ in 0..300_000 {
+            e.update(-0.2, bias, 1e-3);
+        }
+        assert!((e.state().bias - bias).abs() < 1e-6, "{:?}", e.state());
+        assert!((e.state().pitch + 0.2).abs() < 1e-7);
+        assert!(e.state().rate.abs() < 1e-6);
+        // Without the bias integrator the error is b / k_p.
+        let mut e = PitchEstimator::new(PitchEstimatorConfig {
+            bias_gain: 0.0,
+            ..on()
+        });
+        e.initialize(-0.2, bias);
+        for _ in 0..60_000 {
+            e.update(-0.2, bias, 1e-3);
+        }
+        let expected = bias / on().crossover;
+        assert!((e.state().pitch + 0.2 - expected).abs() < 1e-9);
+    }
+
+    #[test]
+    fn noise_is_reduced_by_the_theory_of_the_filter() {
+        // White pitch noise of std s_p per sample: the first-order low-pass at k_p passes
+        // s_p^2 k_p h / 2 of its variance. White rate noise s_r integrated through the high-pass
+        // adds s_r^2 h / (2 k_p). The measured std must be within 20 % of that sum.
+        let c = on();
+        let (h, s_p, s_r) = (1e-3, 8.7e-4, 5.6e-3);
+        let mut e = PitchEstimator::new(c);
+        e.initialize(0.0, 0.0);
+        let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+        let uniform_std = 1.0 / 3f64.sqrt();
+        let (mut sum2, mut n) = (0.0, 0);
+        for k in 0..400_000 {
+            let (p, _) = e.update(
+                s_p * noise(&mut rng) / uniform_std,
+                s_r * noise(&mut rng) / uniform_std,
+                h,
+            );
+            if k > 20_000 {
+                sum2 += p * p;
+                n += 1;
+            }
+        }
+        let std = (sum2 / n as f64).sqrt();
+        let kp = c.crossover;
+        let theory = (s_p * s_p * kp * h / 2.0 + s_r * s_r * h / (2.0 * kp)).sqrt();
+        assert!(
+            (std / theory - 1.0).abs() < 0.2,
+            "std {std}, theory {theory}"
+        );
+        assert!(std < s_p / 5.0, "std {std} against the raw {s_p}");
+    }
+
+    #[test]
+    fn one_long_step_is_close_to_many_short_ones() {
+        let mut a = PitchEstimator::new(on());
+        let mut b = a;
+        a.initialize(0.1, 0.0);
+        b.initialize(0.1, 0.0);
+        a.update(0.12, 0.05, 5e-3);
+        for _ in 0..5 {
+            b.update(0.12, 0.05, 1e-3);
+        }
+        let (sa, sb) = (a.state(), b.state());
+        assert!((sa.pitch - sb.pitch).abs() < 1e-5, "{sa:?} {sb:?}");
+        assert!((sa.rate - sb.rate).abs() < 2e-3, "{sa:?} {sb:?}");
+    }
+}
