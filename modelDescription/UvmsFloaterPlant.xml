@@ -3,7 +3,7 @@
 <fmiModelDescription
   fmiVersion="2.0"
   modelName="UvmsFloaterPlant"
-  guid="{eae92525-5d92-70be-0297-af2f42792e01}"
+  guid="{868189df-2041-d3d8-df12-c7d5dd81e077}"
   description="Plant of the Kang et al. (2017) testbed: a floater that surges, heaves and pitches, carrying a 3-link arm driven by position-controlled servos, with hydrostatics, added mass, damping, an IMU and an optional thruster pitch-hold loop"
   author="uvms-zmp team"
   version="0.1.0"
@@ -169,7 +169,7 @@
       <Real unit="N.m"/>
     </ScalarVariable>
     <!-- index 21 -->
-    <ScalarVariable name="x_zmp" valueReference="114" description="Quasi-static ZMP of the measured joints q_i at the IMU pitch, earth-frame x from the floater&apos;s CG, floater mass included: what the controller computes from these outputs" causality="output" variability="continuous" initial="calculated">
+    <ScalarVariable name="x_zmp" valueReference="114" description="Quasi-static ZMP of the measured joints q_i at the IMU pitch, earth-frame x from the floater&apos;s CG, floater mass included: the controller&apos;s x_zmp_meas for the same readings only when its floater and link masses are the plant&apos;s (x_zmp_true is the truth)" causality="output" variability="continuous" initial="calculated">
       <Real unit="m"/>
     </ScalarVariable>
     <!-- index 22 -->
@@ -393,15 +393,15 @@
       <Real unit="rad/s2" start="20"/>
     </ScalarVariable>
     <!-- index 77 -->
-    <ScalarVariable name="servo_velocity_feedforward_1" valueReference="246" description="Share of the commanded velocity fed forward, in [0, 1]; the FMU has no velocity command input, so anything but the default 0 has no effect (joint 1)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="servo_velocity_feedforward_1" valueReference="246" description="Share of the velocity command qd_cmd_i fed forward into the servo&apos;s velocity reference, in [0, 1] (default 0: the command is ignored, as a Dynamixel in position mode ignores it) (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0"/>
     </ScalarVariable>
     <!-- index 78 -->
-    <ScalarVariable name="servo_velocity_feedforward_2" valueReference="247" description="Share of the commanded velocity fed forward, in [0, 1]; the FMU has no velocity command input, so anything but the default 0 has no effect (joint 2)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="servo_velocity_feedforward_2" valueReference="247" description="Share of the velocity command qd_cmd_i fed forward into the servo&apos;s velocity reference, in [0, 1] (default 0: the command is ignored, as a Dynamixel in position mode ignores it) (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0"/>
     </ScalarVariable>
     <!-- index 79 -->
-    <ScalarVariable name="servo_velocity_feedforward_3" valueReference="248" description="Share of the commanded velocity fed forward, in [0, 1]; the FMU has no velocity command input, so anything but the default 0 has no effect (joint 3)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="servo_velocity_feedforward_3" valueReference="248" description="Share of the velocity command qd_cmd_i fed forward into the servo&apos;s velocity reference, in [0, 1] (default 0: the command is ignored, as a Dynamixel in position mode ignores it) (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="1" start="0"/>
     </ScalarVariable>
     <!-- index 80 -->
@@ -459,6 +459,78 @@
     <!-- index 93 -->
     <ScalarVariable name="q_init_3" valueReference="262" description="Initial angle of joint 3, relative to link 2" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad" start="2.2885074460962604"/>
+    </ScalarVariable>
+    <!-- index 94 -->
+    <ScalarVariable name="link_added_mass_transverse_1" valueReference="263" description="Added mass of the link across it, in the plane, at its centre of mass (default 0; a 70 mm cylinder of 0.3 m: about 1.2 kg) (joint 1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="kg" start="0"/>
+    </ScalarVariable>
+    <!-- index 95 -->
+    <ScalarVariable name="link_added_mass_transverse_2" valueReference="264" description="Added mass of the link across it, in the plane, at its centre of mass (default 0; a 70 mm cylinder of 0.3 m: about 1.2 kg) (joint 2)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="kg" start="0"/>
+    </ScalarVariable>
+    <!-- index 96 -->
+    <ScalarVariable name="link_added_mass_transverse_3" valueReference="265" description="Added mass of the link across it, in the plane, at its centre of mass (default 0; a 70 mm cylinder of 0.3 m: about 1.2 kg) (joint 3)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="kg" start="0"/>
+    </ScalarVariable>
+    <!-- index 97 -->
+    <ScalarVariable name="link_added_mass_axial_1" valueReference="266" description="Added mass of the link along it, at its centre of mass (default 0) (joint 1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="kg" start="0"/>
+    </ScalarVariable>
+    <!-- index 98 -->
+    <ScalarVariable name="link_added_mass_axial_2" valueReference="267" description="Added mass of the link along it, at its centre of mass (default 0) (joint 2)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="kg" start="0"/>
+    </ScalarVariable>
+    <!-- index 99 -->
+    <ScalarVariable name="link_added_mass_axial_3" valueReference="268" description="Added mass of the link along it, at its centre of mass (default 0) (joint 3)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="kg" start="0"/>
+    </ScalarVariable>
+    <!-- index 100 -->
+    <ScalarVariable name="link_added_inertia_1" valueReference="269" description="Added inertia of the link about its centre of mass (default 0) (joint 1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="kg.m2" start="0"/>
+    </ScalarVariable>
+    <!-- index 101 -->
+    <ScalarVariable name="link_added_inertia_2" valueReference="270" description="Added inertia of the link about its centre of mass (default 0) (joint 2)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="kg.m2" start="0"/>
+    </ScalarVariable>
+    <!-- index 102 -->
+    <ScalarVariable name="link_added_inertia_3" valueReference="271" description="Added inertia of the link about its centre of mass (default 0) (joint 3)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="kg.m2" start="0"/>
+    </ScalarVariable>
+    <!-- index 103 -->
+    <ScalarVariable name="link_drag_linear_1" valueReference="272" description="Linear drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0) (joint 1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="N.s/m" start="0"/>
+    </ScalarVariable>
+    <!-- index 104 -->
+    <ScalarVariable name="link_drag_linear_2" valueReference="273" description="Linear drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0) (joint 2)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="N.s/m" start="0"/>
+    </ScalarVariable>
+    <!-- index 105 -->
+    <ScalarVariable name="link_drag_linear_3" valueReference="274" description="Linear drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0) (joint 3)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="N.s/m" start="0"/>
+    </ScalarVariable>
+    <!-- index 106 -->
+    <ScalarVariable name="link_drag_quadratic_1" valueReference="275" description="Quadratic drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder). For a link swinging about its joint the drag integrated along it would be 4/3 of this force and twice its moment about the joint (docs/plant.md) (joint 1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="N.s2/m2" start="0"/>
+    </ScalarVariable>
+    <!-- index 107 -->
+    <ScalarVariable name="link_drag_quadratic_2" valueReference="276" description="Quadratic drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder). For a link swinging about its joint the drag integrated along it would be 4/3 of this force and twice its moment about the joint (docs/plant.md) (joint 2)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="N.s2/m2" start="0"/>
+    </ScalarVariable>
+    <!-- index 108 -->
+    <ScalarVariable name="link_drag_quadratic_3" valueReference="277" description="Quadratic drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder). For a link swinging about its joint the drag integrated along it would be 4/3 of this force and twice its moment about the joint (docs/plant.md) (joint 3)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="N.s2/m2" start="0"/>
+    </ScalarVariable>
+    <!-- index 109 -->
+    <ScalarVariable name="link_drag_rotational_1" valueReference="278" description="Linear drag moment on the link&apos;s absolute angular velocity (default 0) (joint 1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="N.m.s/rad" start="0"/>
+    </ScalarVariable>
+    <!-- index 110 -->
+    <ScalarVariable name="link_drag_rotational_2" valueReference="279" description="Linear drag moment on the link&apos;s absolute angular velocity (default 0) (joint 2)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="N.m.s/rad" start="0"/>
+    </ScalarVariable>
+    <!-- index 111 -->
+    <ScalarVariable name="link_drag_rotational_3" valueReference="280" description="Linear drag moment on the link&apos;s absolute angular velocity (default 0) (joint 3)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="N.m.s/rad" start="0"/>
     </ScalarVariable>
   </ModelVariables>
   <ModelStructure>

@@ -3,7 +3,7 @@
 <fmiModelDescription
   fmiVersion="2.0"
   modelName="UvmsZmpController"
-  guid="{26216e6a-4139-694c-d22e-3b8c8c1164cf}"
+  guid="{5ae8b39d-bdb0-4208-8f49-73fd832e3fe9}"
   description="ZMP-based redundancy resolution for an underwater vehicle-manipulator system (Kang et al. 2017): joint commands for a 3-joint planar arm on a pitching floater"
   author="uvms-zmp team"
   version="0.1.0"
@@ -431,36 +431,36 @@
       <Real unit="1" start="0.5"/>
     </ScalarVariable>
     <!-- index 88 -->
-    <ScalarVariable name="servo_lead_1" valueReference="252" description="Servo lead of joint 1: q_cmd_1 is sent ahead of the internal model by servo_lead_1 * qd_cmd_1 (the servo&apos;s ramp lag 2 zeta / omega plus the transport delay; 0 for a servo with velocity feed-forward)" causality="parameter" variability="fixed" initial="exact">
-      <Real unit="s" start="0"/>
+    <ScalarVariable name="traj_return_time" valueReference="252" description="Time at which the internal line is run back, end to start (and the ZMP target from delta_x_end back to delta_x), used when traj_return = 1; not before traj_start_time + traj_duration" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="s" start="48"/>
     </ScalarVariable>
     <!-- index 89 -->
-    <ScalarVariable name="servo_lead_2" valueReference="253" description="Servo lead of joint 2 (as servo_lead_1)" causality="parameter" variability="fixed" initial="exact">
-      <Real unit="s" start="0"/>
+    <ScalarVariable name="delta_x_end" valueReference="253" description="ZMP target at the end of the internal motion, used when zmp_schedule = 1: the target moves from delta_x to it on the line&apos;s cubic timing (modes 0 and 1, trajectory_source = 0)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="m" start="0"/>
     </ScalarVariable>
     <!-- index 90 -->
-    <ScalarVariable name="servo_lead_3" valueReference="254" description="Servo lead of joint 3 (as servo_lead_1)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="servo_lead_1" valueReference="254" description="Servo lead of joint 1: q_cmd_1 is sent ahead of the internal model by servo_lead_1 * qd_cmd_1 (the servo&apos;s ramp lag 2 zeta / omega plus the transport delay; 0 for a servo with velocity feed-forward)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="s" start="0"/>
     </ScalarVariable>
     <!-- index 91 -->
-    <ScalarVariable name="pitch_est_crossover" valueReference="255" description="Pitch estimator: crossover frequency k_p; the estimate follows pitch_meas below it and the integrated pitch_rate_meas above" causality="parameter" variability="fixed" initial="exact">
-      <Real unit="rad/s" start="2"/>
+    <ScalarVariable name="servo_lead_2" valueReference="255" description="Servo lead of joint 2 (as servo_lead_1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="s" start="0"/>
     </ScalarVariable>
     <!-- index 92 -->
-    <ScalarVariable name="pitch_est_bias_gain" valueReference="256" description="Pitch estimator: gain k_i of the gyro-bias integrator; 0 switches the bias estimate off" causality="parameter" variability="fixed" initial="exact">
-      <Real unit="1/s2" start="0.5"/>
+    <ScalarVariable name="servo_lead_3" valueReference="256" description="Servo lead of joint 3 (as servo_lead_1)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="s" start="0"/>
     </ScalarVariable>
     <!-- index 93 -->
-    <ScalarVariable name="pitch_est_rate_cutoff" valueReference="257" description="Pitch estimator: cut-off frequency of the low-pass on the bias-corrected pitch rate" causality="parameter" variability="fixed" initial="exact">
-      <Real unit="rad/s" start="20"/>
+    <ScalarVariable name="pitch_est_crossover" valueReference="257" description="Pitch estimator: crossover frequency k_p; the estimate follows pitch_meas below it and the integrated pitch_rate_meas above" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="rad/s" start="2"/>
     </ScalarVariable>
     <!-- index 94 -->
-    <ScalarVariable name="traj_return_time" valueReference="258" description="Time at which the internal line is run back, end to start (and the ZMP target from delta_x_end back to delta_x), used when traj_return = 1; not before traj_start_time + traj_duration" causality="parameter" variability="fixed" initial="exact">
-      <Real unit="s" start="48"/>
+    <ScalarVariable name="pitch_est_bias_gain" valueReference="258" description="Pitch estimator: gain k_i of the gyro-bias integrator; 0 switches the bias estimate off" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="1/s2" start="0.5"/>
     </ScalarVariable>
     <!-- index 95 -->
-    <ScalarVariable name="delta_x_end" valueReference="259" description="ZMP target at the end of the internal motion, used when zmp_schedule = 1: the target moves from delta_x to it on the line&apos;s cubic timing (modes 0 and 1, trajectory_source = 0)" causality="parameter" variability="fixed" initial="exact">
-      <Real unit="m" start="0"/>
+    <ScalarVariable name="pitch_est_rate_cutoff" valueReference="259" description="Pitch estimator: cut-off frequency of the low-pass on the bias-corrected pitch rate" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="rad/s" start="20"/>
     </ScalarVariable>
   </ModelVariables>
   <ModelStructure>

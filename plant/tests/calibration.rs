@@ -125,3 +125,28 @@ fn section_iv_trim_levels_at_zero_zmp() {
     let th = Plant::equilibrium(&v2, q).unwrap().position[PITCH];
     assert!(th / DEG < -10.0, "{}", th / DEG);
 }
+
+/// The one-point fit's sensitivity to the links' density (`docs/plant.md`, "How much the fit
+/// rests on"): the balance at -20 deg gives k = g f M (cos th x_1 - x_2) / sin th, with f the
+/// links' weight in water over their weight. At the default 2000 kg/m^3 it is the plant's own
+/// rho g V GM; at 1200 kg/m^3 it would be 5.36 N m/rad, with links that displace nothing 32.1.
+#[test]
+fn the_fit_scales_with_the_links_weight_in_water() {
+    let p = PlantParams::default();
+    let f = &p.floater;
+    let m = p.total_mass();
+    let (th, x1, x2) = (-20.0 * DEG, -0.110, -0.010);
+    let k_of = |weight_share: f64| p.gravity * weight_share * m * (th.cos() * x1 - x2) / th.sin();
+    let own = p.water_density * p.gravity * f.displacement * f.metacentric_height();
+    let share = 1.0 - p.water_density / 2000.0;
+    for l in &p.links {
+        assert!((p.water_density * l.volume / l.mass - (1.0 - share)).abs() < 1e-12);
+    }
+    assert!(
+        (k_of(share) - own).abs() < 1e-3 * own,
+        "{} vs {own}",
+        k_of(share)
+    );
+    assert!((k_of(1.0 - p.water_density / 1200.0) - 5.36).abs() < 0.01);
+    assert!((k_of(1.0) - 32.14).abs() < 0.01, "{}", k_of(1.0));
+}

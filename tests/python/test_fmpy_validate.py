@@ -38,7 +38,10 @@ FIRST_RELEASE = {
 # Added for the Section V.2 experiment and the external ZMP target.
 ADDED = {"delta_x_ref": 8, "x_zmp_meas": 115, "trajectory_frame": 2, "traj_return": 3,
          "pitch_delta_x0_source": 4, "braking_share": 251, "traj_return_time": 252,
-         "delta_x_end": 253, "zmp_schedule": 5}
+         "delta_x_end": 253, "zmp_schedule": 5, "pitch_estimator": 6, "servo_lead_1": 254,
+         "servo_lead_2": 255, "servo_lead_3": 256, "pitch_est_crossover": 257,
+         "pitch_est_bias_gain": 258, "pitch_est_rate_cutoff": 259, "pitch_est": 116,
+         "pitch_rate_est": 117}
 
 
 def test_reference_fmu_validates(reference_fmu):
@@ -88,10 +91,12 @@ def test_new_parameters_start_at_the_cores_defaults(controller_fmu):
     by_name = {v.name: v for v in md.modelVariables}
     expected = {"braking_share": ("1", 0.5), "traj_return_time": ("s", 48.0),
                 "delta_x_end": ("m", 0.0), "delta_x": ("m", 0.0), "kappa": ("rad2/s", 20.0),
-                "pitch_delta_x0": ("m", 0.0), "delta_x_ref": ("m", 0.0)}
+                "pitch_delta_x0": ("m", 0.0), "delta_x_ref": ("m", 0.0),
+                "servo_lead_1": ("s", 0.0), "pitch_est_crossover": ("rad/s", 2.0),
+                "pitch_est_bias_gain": ("1/s2", 0.5), "pitch_est_rate_cutoff": ("rad/s", 20.0)}
     for name, (unit, start) in expected.items():
         v = by_name[name]
         assert (v.unit, float(v.start)) == (unit, start), name
     assert by_name["x_zmp_meas"].unit == "m"
-    assert "q_cmd" in by_name["x_zmp"].description
+    assert "internal model" in by_name["x_zmp"].description
     assert "q_meas" in by_name["x_zmp_meas"].description

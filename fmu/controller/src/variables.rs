@@ -501,6 +501,32 @@ pub const PARAMS: &[Param] = &[
         "Share of the joints' acceleration limits the self-motion plans its braking with when it approaches the ZMP target, in (0, 1]",
         |c| c.controller.braking_share
     ),
+    Param {
+        name: "traj_return_time",
+        unit: "s",
+        path: "trajectory.return_time",
+        description: "Time at which the internal line is run back, end to start (and the ZMP target from delta_x_end back to delta_x), used when traj_return = 1; not before traj_start_time + traj_duration",
+        get: |p| p.return_time,
+        set: |p, v| {
+            p.return_time = v;
+            if p.config.trajectory.return_time.is_some() {
+                p.config.trajectory.return_time = Some(v);
+            }
+        },
+    },
+    Param {
+        name: "delta_x_end",
+        unit: "m",
+        path: "trajectory.delta_x_end",
+        description: "ZMP target at the end of the internal motion, used when zmp_schedule = 1: the target moves from delta_x to it on the line's cubic timing (modes 0 and 1, trajectory_source = 0)",
+        get: |p| p.delta_x_end,
+        set: |p, v| {
+            p.delta_x_end = v;
+            if p.config.trajectory.delta_x_end.is_some() {
+                p.config.trajectory.delta_x_end = Some(v);
+            }
+        },
+    },
     param!(
         "servo_lead_1",
         "s",
@@ -543,32 +569,6 @@ pub const PARAMS: &[Param] = &[
         "Pitch estimator: cut-off frequency of the low-pass on the bias-corrected pitch rate",
         |c| c.pitch_estimator.rate_cutoff
     ),
-    Param {
-        name: "traj_return_time",
-        unit: "s",
-        path: "trajectory.return_time",
-        description: "Time at which the internal line is run back, end to start (and the ZMP target from delta_x_end back to delta_x), used when traj_return = 1; not before traj_start_time + traj_duration",
-        get: |p| p.return_time,
-        set: |p, v| {
-            p.return_time = v;
-            if p.config.trajectory.return_time.is_some() {
-                p.config.trajectory.return_time = Some(v);
-            }
-        },
-    },
-    Param {
-        name: "delta_x_end",
-        unit: "m",
-        path: "trajectory.delta_x_end",
-        description: "ZMP target at the end of the internal motion, used when zmp_schedule = 1: the target moves from delta_x to it on the line's cubic timing (modes 0 and 1, trajectory_source = 0)",
-        get: |p| p.delta_x_end,
-        set: |p, v| {
-            p.delta_x_end = v;
-            if p.config.trajectory.delta_x_end.is_some() {
-                p.config.trajectory.delta_x_end = Some(v);
-            }
-        },
-    },
 ];
 
 /// One Integer parameter (a code in `0..=max`): an accessor pair into [`Parameters`].

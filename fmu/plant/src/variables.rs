@@ -178,8 +178,57 @@ const SERVO_FEEDFORWARD: [Param; 3] = per_joint!(
     "1",
     "servos",
     velocity_feedforward,
-    "Share of the commanded velocity fed forward, in [0, 1]; the FMU has no velocity command input, so anything but the default 0 has no effect",
+    "Share of the velocity command qd_cmd_i fed forward into the servo's velocity reference, in [0, 1] (default 0: the command is ignored, as a Dynamixel in position mode ignores it)",
     |p| p.plant.servos
+);
+
+const LINK_ADDED_MASS_TRANSVERSE: [Param; 3] = per_joint!(
+    "link_added_mass_transverse",
+    "kg",
+    "links",
+    added_mass_transverse,
+    "Added mass of the link across it, in the plane, at its centre of mass (default 0; a 70 mm cylinder of 0.3 m: about 1.2 kg)",
+    |p| p.plant.links
+);
+const LINK_ADDED_MASS_AXIAL: [Param; 3] = per_joint!(
+    "link_added_mass_axial",
+    "kg",
+    "links",
+    added_mass_axial,
+    "Added mass of the link along it, at its centre of mass (default 0)",
+    |p| p.plant.links
+);
+const LINK_ADDED_INERTIA: [Param; 3] = per_joint!(
+    "link_added_inertia",
+    "kg.m2",
+    "links",
+    added_inertia,
+    "Added inertia of the link about its centre of mass (default 0)",
+    |p| p.plant.links
+);
+const LINK_DRAG_LINEAR: [Param; 3] = per_joint!(
+    "link_drag_linear",
+    "N.s/m",
+    "links",
+    drag_linear,
+    "Linear drag on the transverse velocity of the link's centre of mass, lumped there (default 0)",
+    |p| p.plant.links
+);
+const LINK_DRAG_QUADRATIC: [Param; 3] = per_joint!(
+    "link_drag_quadratic",
+    "N.s2/m2",
+    "links",
+    drag_quadratic,
+    "Quadratic drag on the transverse velocity of the link's centre of mass, lumped there (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder). For a link swinging about its joint the drag integrated along it would be 4/3 of this force and twice its moment about the joint (docs/plant.md)",
+    |p| p.plant.links
+);
+const LINK_DRAG_ROTATIONAL: [Param; 3] = per_joint!(
+    "link_drag_rotational",
+    "N.m.s/rad",
+    "links",
+    drag_rotational,
+    "Linear drag moment on the link's absolute angular velocity (default 0)",
+    |p| p.plant.links
 );
 
 /// Every Real parameter, in value-reference order (value reference `VR_PARAM_BASE + index`).
@@ -481,6 +530,24 @@ pub const PARAMS: &[Param] = &[
         "Initial angle of joint 3, relative to link 2",
         |p| p.q_init[2]
     ),
+    LINK_ADDED_MASS_TRANSVERSE[0],
+    LINK_ADDED_MASS_TRANSVERSE[1],
+    LINK_ADDED_MASS_TRANSVERSE[2],
+    LINK_ADDED_MASS_AXIAL[0],
+    LINK_ADDED_MASS_AXIAL[1],
+    LINK_ADDED_MASS_AXIAL[2],
+    LINK_ADDED_INERTIA[0],
+    LINK_ADDED_INERTIA[1],
+    LINK_ADDED_INERTIA[2],
+    LINK_DRAG_LINEAR[0],
+    LINK_DRAG_LINEAR[1],
+    LINK_DRAG_LINEAR[2],
+    LINK_DRAG_QUADRATIC[0],
+    LINK_DRAG_QUADRATIC[1],
+    LINK_DRAG_QUADRATIC[2],
+    LINK_DRAG_ROTATIONAL[0],
+    LINK_DRAG_ROTATIONAL[1],
+    LINK_DRAG_ROTATIONAL[2],
 ];
 
 /// One Integer parameter: an accessor pair into [`Parameters`]; `set` refuses a value outside
@@ -717,7 +784,7 @@ pub fn variables(defaults: &Parameters) -> Vec<Variable> {
         "x_zmp",
         VR_X_ZMP,
         "m",
-        "Quasi-static ZMP of the measured joints q_i at the IMU pitch, earth-frame x from the floater's CG, floater mass included: what the controller computes from these outputs",
+        "Quasi-static ZMP of the measured joints q_i at the IMU pitch, earth-frame x from the floater's CG, floater mass included: the controller's x_zmp_meas for the same readings only when its floater and link masses are the plant's (x_zmp_true is the truth)",
     ));
     v.push(out(
         "pitch_true",

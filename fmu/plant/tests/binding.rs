@@ -228,3 +228,57 @@ fn the_velocity_commands_are_fed_forward_only_when_asked() {
     );
     assert_eq!(step(1.0, 0.0), 0.0);
 }
+
+/// The descriptions say what the code does: the feed-forward acts on the qd_cmd inputs (which
+/// exist and are connected), and the plant's x_zmp is the controller's only when the masses agree.
+#[test]
+fn descriptions_of_the_feed_forward_and_of_x_zmp_are_true() {
+    let d = FloaterPlant::description();
+    let var = |name: &str| {
+        d.variables
+            .iter()
+            .find(|v| v.name == name)
+            .unwrap_or_else(|| panic!("{name} missing"))
+    };
+    for i in 1..=3 {
+        let ff = var(&format!("servo_velocity_feedforward_{i}"));
+        assert!(
+            ff.description.contains("qd_cmd_i"),
+            "{}: {}",
+            ff.name,
+            ff.description
+        );
+        assert!(!ff.description.contains("no velocity command input"));
+        var(&format!("qd_cmd_{i}"));
+    }
+    let x = var("x_zmp");
+    assert!(x.description.contains("only when"), "{}", x.description);
+}
+
+/// The links' added mass and drag are parameters that reach the dynamics: each, set on link 3,
+/// changes joint 3's torque on the same motion; all at 0 leave it as the default.
+#[test]
+fn link_added_mass_and_drag_parameters_reach_the_dynamics() {
+    let tau_after = |reals: &[(&str, f64)]| {
+        let mut m = new_plant(reals);
+        m.exit_initialization_mode(0.0, &Logger::silent()).unwrap();
+        let rows = run(&mut m, 0, 300);
+        rows.last().unwrap()[(VR_TAU[2] - VR_Q[0]) as usize]
+    };
+    let base = tau_after(&[]);
+    assert_eq!(tau_after(&[("link_drag_linear_3", 0.0)]), base);
+    for (name, v) in [
+        ("link_added_mass_transverse_3", 1.2),
+        ("link_added_mass_axial_3", 0.5),
+        ("link_added_inertia_3", 0.01),
+        ("link_drag_linear_3", 5.0),
+        ("link_drag_quadratic_3", 12.0),
+        ("link_drag_rotational_3", 0.5),
+    ] {
+        let tau = tau_after(&[(name, v)]);
+        assert!(
+            (tau - base).abs() > 1e-6,
+            "{name} = {v}: tau_3 {tau} against {base}"
+        );
+    }
+}
