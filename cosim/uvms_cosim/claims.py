@@ -80,6 +80,7 @@ class SectionIV:
     pitch_rms: float               # whole run
     joint_limit_margin: float      # smallest distance of a true joint to its limits (< 0: beyond)
     status_share: Dict[str, float]  # share of the steps with each controller status bit set
+    status_share_from_1s: Dict[str, float]  # the same after the approach (from WINDOW_START)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -89,9 +90,9 @@ STATUS_BITS = {1: "damped", 2: "position_limit", 4: "speed_or_acceleration_limit
                8: "input_refused", 16: "task_slowed", 32: "out_of_reach"}
 
 
-def status_share(c: Dict[str, List[float]]) -> Dict[str, float]:
-    """The share of the steps (samples after t = 0) with each controller status bit set."""
-    s = [int(v) for v in c["controller.controller_status"][1:]]
+def status_share(c: Dict[str, List[float]], t0: float = 0.0) -> Dict[str, float]:
+    """The share of the steps (samples after t = t0) with each controller status bit set."""
+    s = [int(v) for t, v in zip(c["t"], c["controller.controller_status"]) if t > t0 + 1e-9]
     return {name: sum(1 for v in s if v & bit) / len(s) for bit, name in STATUS_BITS.items()}
 
 
@@ -122,6 +123,7 @@ def section_iv(c: Dict[str, List[float]], limits: Dict[str, float]) -> SectionIV
         pitch_rms=rms(pitch),
         joint_limit_margin=margin,
         status_share=status_share(c),
+        status_share_from_1s=status_share(c, WINDOW_START),
     )
 
 

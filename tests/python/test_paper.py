@@ -195,3 +195,39 @@ def test_the_realistic_claims_hold_at_other_imu_seeds(report, controller_fmu, pl
                            dataclasses.replace(case.plant, imu_seed=seed))
         _, fig[case.name] = paper.run_case(other, controller_fmu, plant_fmu, cdef, pdef)
     _assert_hold([c for c in paper.evaluate(fig) if "_realistic_" in c["id"]])
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_realistic_plant_tracks_within_the_issues_bounds(controller_fmu, plant_fmu, seed):
+    """The servo lead and the pitch estimator on the realistic plant, at IMU seeds the defaults
+    were not chosen at (seed 1 is the main case's): Section IV's true EE error at most 1.5 mm,
+    V.2's EE x and depth at most 2 mm, and RR's status value 4 in at most 5 % of the steps
+    after the approach. Without the lead the same runs miss the EE bounds, and without the
+    estimator RR meets a bound in most steps: the checks can fail."""
+    cdef, pdef = paper.start_values(controller_fmu), paper.start_values(plant_fmu)
+    off_lead = {f"servo_lead_{i}": 0.0 for i in (1, 2, 3)}
+
+    def figures(scenario, method, extra=None):
+        case = paper.Case(scenario, method, sc.Plant(realistic=True, imu_seed=seed))
+        system = paper.system(case, cdef, pdef)
+        system.controller.update(extra or {})
+        cols = master.run(controller_fmu, plant_fmu, system).columns
+        if scenario == "section_iv":
+            limits = {k: v for k, v in cdef.items() if k.startswith(("q_min", "q_max"))}
+            return claims.section_iv(cols, limits)
+        return claims.pitch_experiment(cols, sc.V2_EE_START[1])
+
+    for method in ("PI", "RR"):
+        f = figures("section_iv", method)
+        assert f.ee_error_max <= 1.5e-3, (method, f.ee_error_max)
+        if method == "RR":
+            share = f.status_share_from_1s["speed_or_acceleration_limit"]
+            assert share <= 0.05, share
+    v2 = figures("pitch_experiment", "RR")
+    assert v2.ee_x_error_max <= 2e-3 and v2.depth_error_max <= 2e-3, v2
+    assert v2.status_share["speed_or_acceleration_limit"] <= 0.05, v2.status_share
+    if seed == 1:
+        assert figures("section_iv", "RR", off_lead).ee_error_max > 1.5e-3
+        assert figures("pitch_experiment", "RR", off_lead).ee_x_error_max > 2e-3
+        raw = figures("section_iv", "RR", {"pitch_estimator": 0})
+        assert raw.status_share_from_1s["speed_or_acceleration_limit"] > 0.5
