@@ -11,6 +11,7 @@ tests/run_importer_tests.sh sets them):
   UVMS_SIM_CSV        a CSV of the core's reproduction run (default: run the Rust binary)
   UVMS_PITCH_CSV      a CSV of the core's Section V.2 run (default: run the Rust binary's
                       pitch-experiment)
+  UVMS_HIL            a prebuilt uvms-hil binary for the HIL tests (default: cargo builds it)
 """
 import json
 import os
@@ -34,6 +35,22 @@ def cargo_target_dir() -> Path:
         return Path(json.loads(proc.stdout)["target_directory"])
     except (OSError, subprocess.CalledProcessError, ValueError, KeyError):
         return Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")).resolve()
+
+
+def hil_binary(profile: str = "release") -> str:
+    """The uvms-hil binary of the HIL tests: UVMS_HIL if set, else built by cargo in the
+    workspace's target directory with `profile` ("release" or "debug")."""
+    given = os.environ.get("UVMS_HIL")
+    if given:
+        if not Path(given).is_file():
+            pytest.fail(f"UVMS_HIL={given}: no such file")
+        return given
+    cmd = ["cargo", "build", "-q", "-p", "uvms_hil", "--bin", "uvms-hil"]
+    if profile == "release":
+        cmd.insert(3, "--release")
+    subprocess.run(cmd, cwd=ROOT, check=True,
+                   env={**os.environ, "CARGO_TARGET_DIR": str(cargo_target_dir())})
+    return str(cargo_target_dir() / profile / "uvms-hil")
 
 
 @pytest.fixture(scope="session")

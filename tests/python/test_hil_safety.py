@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, cargo_target_dir
+from conftest import ROOT, cargo_target_dir, hil_binary
 
 sys.path.insert(0, str(ROOT / "cosim"))
 sys.path.insert(0, str(ROOT / "hil" / "twin"))
@@ -33,10 +33,7 @@ IDS = (1, 2, 3)
 
 @pytest.fixture(scope="module")
 def hil_bin():
-    subprocess.run(["cargo", "build", "-q", "--release", "-p", "uvms_hil", "--bin", "uvms-hil"],
-                   cwd=ROOT, check=True,
-                   env={**os.environ, "CARGO_TARGET_DIR": str(cargo_target_dir())})
-    return str(cargo_target_dir() / "release" / "uvms-hil")
+    return hil_binary("release")
 
 
 @pytest.fixture(scope="module")

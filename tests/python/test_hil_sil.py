@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, cargo_target_dir
+from conftest import ROOT, cargo_target_dir, hil_binary
 
 sys.path.insert(0, str(ROOT / "cosim"))
 from uvms_cosim import master, paper, scenarios as sc  # noqa: E402
@@ -31,9 +31,7 @@ CONFIG = ROOT / "hil" / "config" / "sil.toml"
 
 @pytest.fixture(scope="module")
 def hil_bin():
-    subprocess.run(["cargo", "build", "-q", "-p", "uvms_hil", "--bin", "uvms-hil"], cwd=ROOT,
-                   check=True, env={**os.environ, "CARGO_TARGET_DIR": str(cargo_target_dir())})
-    return str(cargo_target_dir() / "debug" / "uvms-hil")
+    return hil_binary("debug")
 
 
 def sil(hil_bin, controller_fmu, plant_fmu, log, config=CONFIG, *extra, **kw):

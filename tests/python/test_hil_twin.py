@@ -10,7 +10,6 @@ steps the plant FMU in lock-step with the runner's Sync Writes.
   CRCs, a hardware error, a stopped IMU: the safe stop, exit 1, the message naming the device,
   the log complete up to the fault.
 """
-import os
 import re
 import subprocess
 import sys
@@ -18,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, cargo_target_dir
+from conftest import ROOT, cargo_target_dir, hil_binary
 
 sys.path.insert(0, str(ROOT / "cosim"))
 from uvms_cosim import hil_run  # noqa: E402
@@ -27,10 +26,7 @@ from uvms_cosim import hil_run  # noqa: E402
 
 @pytest.fixture(scope="module")
 def hil_bin():
-    subprocess.run(["cargo", "build", "-q", "--release", "-p", "uvms_hil", "--bin", "uvms-hil"],
-                   cwd=ROOT, check=True,
-                   env={**os.environ, "CARGO_TARGET_DIR": str(cargo_target_dir())})
-    return str(cargo_target_dir() / "release" / "uvms-hil")
+    return hil_binary("release")
 
 
 plant_params = hil_run.section_iv_plant_params
