@@ -3,7 +3,7 @@
 #   1. `uvms-hil run` against the digital twin (hil/twin) for 60 s at 1 kHz, then 60 s at 200 Hz,
 #      each started as tests/python/test_hil_twin.py starts them (the twin in lock-step, one
 #      plant step per Sync Write, --command-delay 1, an IMU sample per step; the runner's config
-#      derived from hil/config/twin.toml with the test's replacements, duration 60 s): the
+#      derived from hil/config/twin.toml with the tests' changes, duration 60 s): the
 #      runner's summary (cycles, overruns = missed deadlines, wake-up jitter p50/p99/max, the
 #      runner's own time per cycle with the device system calls excluded, the system calls a
 #      cycle and their time) and the whole process's CPU time per cycle;

@@ -8,7 +8,8 @@ overruns), deadlines skipped, own time (p50, mean) [us], the runner's code alone
     (cd /tmp/oldtree && CARGO_TARGET_DIR=/tmp/target-old cargo build --release -p uvms_hil)
     .venv/bin/python scripts/bench_hil_compare.py /tmp/target-old/release/uvms-hil /tmp/oldtree [60]
 
-Each binary reads its own tree's hil/config/twin.toml with the test's replacements."""
+Each binary reads its own tree's hil/config/twin.toml with the test's changes
+(uvms_cosim.hil_run.twin_config)."""
 import re
 import subprocess
 import sys
@@ -30,20 +31,7 @@ dur = float(sys.argv[3]) if len(sys.argv) > 3 else 60.0
 
 def config(which, rate, path):
     src = (old_tree if which == "old" else ROOT) / "hil/config/twin.toml"
-    t = (src.read_text().replace("rate_hz = 200.0", f"rate_hz = {rate:.1f}")
-         .replace("output_hz = 200 ", f"output_hz = {int(rate)} ")
-         .replace("\nmax_missed = 5 ", "\nmax_missed = 40 ")
-         .replace("\nmax_age_ms = 50.0 ", "\nmax_age_ms = 200.0 ")
-         .replace("../../target/", tgt + "/")
-         .replace("\nduration_s = 10.0 ", f"\nduration_s = {dur:.1f} "))
-    if rate > 250:
-        t = (t.replace("\ntimeout_ms = 4.0 ", f"\ntimeout_ms = {0.8e3 / rate:.2f} ")
-             .replace("\nbaud = 1000000 ", "\nbaud = 4000000 ")
-             .replace("\n# turnaround_us = 1000 ", "\nturnaround_us = 0 ")
-             .replace("\nmax_late_periods = 10 ", "\nmax_late_periods = 20 ")
-             .replace("\nmax_overruns = 10 ", "\nmax_overruns = 20 "))
-    path.write_text(t)
-    return path
+    return hil_run.twin_config(path, rate, tgt, dur, source=src)
 
 out = {}
 for rate in (200, 1000):

@@ -18,8 +18,11 @@ import os
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Callable, Dict, List, Optional, Sequence
+
+import tomli_w
 
 from . import master, paper, scenarios as sc
 
@@ -34,6 +37,10 @@ def section_iv_plant_params(controller_fmu: str, plant_fmu: str) -> Dict[str, fl
     return sc.section_iv("RR", sc.Plant(), cdef, pdef).plant
 
 
+# Above this rate the twin's bus runs at 4 Mbaud, and the runner's configuration says so.
+FAST_RATE_HZ = 250
+
+
 class Twin:
     """The digital twin (hil/twin) in lock-step with the runner: one plant step per Sync Write
     of goal positions, the command applied one cycle later (the co-simulation's Jacobi order),
@@ -44,7 +51,7 @@ class Twin:
         workdir = Path(workdir).resolve()
         self.ports = workdir / "ports.toml"
         cmd = [python, "-m", "uvms_twin", "--quiet", "--plant", str(Path(plant_fmu).resolve()),
-               "--baud", "4000000" if rate_hz > 250 else "1000000",
+               "--baud", "4000000" if rate_hz > FAST_RATE_HZ else "1000000",
                "--ports-file", str(self.ports), "--sysfs-root", str(Path(workdir) / "sys"),
                "--lockstep", "--step", repr(1.0 / rate_hz), "--command-delay", "1",
                "--imu-rate", "step"]
@@ -77,39 +84,68 @@ class Twin:
         self.close()
 
 
-def twin_config(path, rate_hz: float, target_dir: str,
-                duration: Optional[float] = None) -> Path:
-    """hil/config/twin.toml at `rate_hz`, written to `path`: the IMU streaming at the same rate,
-    tolerant of a loaded machine (the twin is Python on a shared 2-core box: a reply can come
-    late: 40 missed replies in a row, a 200 ms old IMU sample), its target paths in
-    `target_dir`, optionally a duration. Above 250 Hz a read transaction must fit in the period
-    and the bus budget must carry the rate: 4 Mbaud, and no host turnaround on a pseudo-terminal
-    (its fake latency timer of 1 ms is an FTDI adapter's best setting; a real rig at 1 kHz needs
-    a native UART or a low-latency adapter, and the runner refuses the rate otherwise). Used by
-    tests/python/test_hil_twin.py and scripts/bench_hil.sh."""
-    text = (ROOT / "hil" / "config" / "twin.toml").read_text()
-    out = (text.replace("rate_hz = 200.0", f"rate_hz = {rate_hz:.1f}")
-           .replace("output_hz = 200 ", f"output_hz = {int(rate_hz)} ")
-           .replace("\nmax_missed = 5 ", "\nmax_missed = 40 ")
-           .replace("\nmax_age_ms = 50.0 ", "\nmax_age_ms = 200.0 ")
-           .replace("../../target/", str(target_dir) + "/"))
+def _table(cfg: dict, name: str, source: Path) -> dict:
+    t = cfg.get(name)
+    if not isinstance(t, dict):
+        raise ValueError(f"{source}: no [{name}] table")
+    return t
+
+
+def _set(table: dict, name: str, key: str, value, source: Path, new: bool = False) -> None:
+    """Sets `key` of the table [`name`]: one the source has, unless `new`."""
+    if not new and key not in table:
+        raise ValueError(f"{source}: [{name}] has no {key}")
+    table[key] = value
+
+
+def _retarget(value, target_dir: str):
+    """`value` with every path under ../../target/ (the repository's target) in `target_dir`."""
+    if isinstance(value, str) and value.startswith("../../target/"):
+        return str(Path(target_dir) / value[len("../../target/"):])
+    if isinstance(value, dict):
+        return {k: _retarget(v, target_dir) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_retarget(v, target_dir) for v in value]
+    return value
+
+
+def twin_config(path, rate_hz: float, target_dir: str, duration: Optional[float] = None,
+                source=None, edit: Optional[Callable[[dict], None]] = None) -> Path:
+    """hil/config/twin.toml (or `source`) at `rate_hz`, written to `path`: the IMU streaming at
+    the same rate, tolerant of a loaded machine (the twin is Python on a shared 2-core box: a
+    reply can come late: 40 missed replies in a row, a 200 ms old IMU sample), its target paths
+    in `target_dir`, optionally a duration. Above 250 Hz a read transaction must fit in the
+    period and the bus budget must carry the rate: 4 Mbaud, and no host turnaround on a
+    pseudo-terminal (its fake latency timer of 1 ms is an FTDI adapter's best setting; a real rig
+    at 1 kHz needs a native UART or a low-latency adapter, and the runner refuses the rate
+    otherwise). `edit`, if given, changes the parsed configuration last. A source without a
+    table or key set here raises ValueError. Used by tests/python/test_hil_*.py,
+    scripts/bench_hil.sh and scripts/bench_hil_compare.py."""
+    source = Path(source) if source else ROOT / "hil" / "config" / "twin.toml"
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ValueError(f"rate {rate_hz} Hz: must be positive and finite")
+    with open(source, "rb") as f:
+        cfg = _retarget(tomllib.load(f), target_dir)
+    loop, servos, imu, safety = (_table(cfg, n, source) for n in ("loop", "servos", "imu",
+                                                                     "safety"))
+    _set(loop, "loop", "rate_hz", float(rate_hz), source)
+    _set(imu, "imu", "output_hz", max(1, round(rate_hz)), source)
+    _set(servos, "servos", "max_missed", 40, source)
+    _set(imu, "imu", "max_age_ms", 200.0, source)
     if duration is not None:
-        out = out.replace("\nduration_s = 10.0 ", f"\nduration_s = {duration:.1f} ")
-        assert f"duration_s = {duration:.1f} " in out, "twin.toml changed shape"
-    if rate_hz > 250:
+        _set(loop, "loop", "duration_s", float(duration), source)
+    if rate_hz > FAST_RATE_HZ:
         # a hiccup of a few ms on this shared machine is several periods at 1 kHz
-        out = (out.replace("\nmax_late_periods = 10 ", "\nmax_late_periods = 20 ")
-               .replace("\nmax_overruns = 10 ", "\nmax_overruns = 20 "))
-        assert "max_late_periods = 20 " in out, "twin.toml changed shape"
-        out = (out.replace("\ntimeout_ms = 4.0 ", f"\ntimeout_ms = {0.8e3 / rate_hz:.2f} ")
-               .replace("\nbaud = 1000000 ", "\nbaud = 4000000 ")
-               .replace("\n# turnaround_us = 1000 ", "\nturnaround_us = 0 "))
-        assert "turnaround_us = 0" in out and "baud = 4000000" in out, "twin.toml changed shape"
-    assert f"rate_hz = {rate_hz:.1f}" in out and "max_missed = 40" in out, "twin.toml changed shape"
-    assert f"output_hz = {int(rate_hz)} " in out and "max_age_ms = 200.0" in out, \
-        "twin.toml changed shape"
+        _set(safety, "safety", "max_late_periods", 20, source)
+        _set(safety, "safety", "max_overruns", 20, source)
+        _set(servos, "servos", "timeout_ms", round(0.8e3 / rate_hz, 2), source)
+        _set(servos, "servos", "baud", 4000000, source)
+        _set(servos, "servos", "turnaround_us", 0, source, new=True)
+    if edit is not None:
+        edit(cfg)
     path = Path(path)
-    path.write_text(out)
+    path.write_text(f"# {source.name} at {rate_hz:g} Hz (uvms_cosim.hil_run.twin_config)\n"
+                    + tomli_w.dumps(cfg))
     return path
 
 

@@ -91,24 +91,15 @@ class Twin:
 def write_config(workdir, *, fmu_params=None, safety=None, servos=None, duration=30.0):
     """hil/config/twin.toml for the tests: 200 Hz, tolerant IMU age, the shipped safety
     defaults except what `safety` says, the controller's parameters `fmu_params`."""
-    path = hil_run.twin_config(Path(workdir) / "run.toml", 200, str(cargo_target_dir()),
-                               duration)
-    text = path.read_text()
-    if fmu_params is not None:
-        params = "\n".join(f"{k} = {v}" for k, v in fmu_params.items())
-        head, _, rest = text.partition("[controller.parameters]\n")
-        nxt = re.search(r"(?m)^\[", rest)
-        text = (head + f"[controller.parameters]\n{params}\n\n[signals]\nlog = []\n\n" +
-                rest[nxt.start():])
-    for section, values in (("safety", safety or {}), ("servos", servos or {})):
-        for k, v in values.items():
-            new, n = re.subn(rf"(?m)^{k} = .*$", f"{k} = {v}", text)
-            if n == 0:
-                new = text.replace(f"[{section}]\n", f"[{section}]\n{k} = {v}\n", 1)
-            assert new != text, (section, k)
-            text = new
-    path.write_text(text)
-    return path
+    def edit(cfg):
+        if fmu_params is not None:
+            cfg["controller"]["parameters"] = dict(fmu_params)
+            cfg["signals"] = {"log": []}
+        cfg["safety"].update(safety or {})
+        cfg["servos"].update(servos or {})
+
+    return hil_run.twin_config(Path(workdir) / "run.toml", 200, str(cargo_target_dir()),
+                               duration, edit=edit)
 
 
 def start(hil_bin, cfg, twin, fmu, log, duration=None):
@@ -307,7 +298,7 @@ def test_a_jump_is_clamped_or_stops_the_run(hil_bin, hostile, plant_fmu, params,
     try:
         cfg = write_config(tmp_path, fmu_params=hostile_params("jump", t_event=1.0,
                                                                amplitude=0.5),
-                           safety={"on_limit": f'"{on_limit}"', "hold_s": 0.2}, duration=2.0)
+                           safety={"on_limit": on_limit, "hold_s": 0.2}, duration=2.0)
         code, out, err = run(hil_bin, cfg, twin, hostile, tmp_path / "log.csv")
         log = hil_run.read_log(tmp_path / "log.csv")
         q = log["q_cmd_1"]
@@ -355,7 +346,7 @@ def test_late_replies_are_refused_as_stale(hil_bin, controller_fmu, plant_fmu, p
                 args=["--fault", f"delay={delay_us},id=2,after=0.5"])
     try:
         cfg = write_config(tmp_path, safety={"hold_s": 0.2},
-                           servos={"max_missed": 10, "read": f'"{read}"'}, duration=3.0)
+                           servos={"max_missed": 10, "read": read}, duration=3.0)
         code, out, err = run(hil_bin, cfg, twin, controller_fmu, tmp_path / "log.csv")
         print(out, err)
         assert code == 1, out + err

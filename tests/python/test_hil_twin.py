@@ -33,8 +33,15 @@ plant_params = hil_run.section_iv_plant_params
 Twin = hil_run.Twin
 
 
-def config(workdir, rate_hz):
-    return hil_run.twin_config(workdir / "twin.toml", rate_hz, str(cargo_target_dir()))
+def config(workdir, rate_hz, edit=None):
+    return hil_run.twin_config(workdir / "twin.toml", rate_hz, str(cargo_target_dir()),
+                               edit=edit)
+
+
+def shipped_limits(cfg):
+    """The shipped limits, not the tolerant ones: a fault must trip at the configured counts."""
+    cfg["servos"]["max_missed"] = 5
+    cfg["imu"]["max_age_ms"] = 100.0
 
 
 def run(hil_bin, cfg, twin, controller_fmu, log, duration):
@@ -90,10 +97,7 @@ FAULTS = [
 def test_a_fault_ends_as_documented(hil_bin, controller_fmu, plant_fmu, tmp_path, switch, code,
                                     says):
     twin = Twin(plant_fmu, tmp_path, 200, plant_params(controller_fmu, plant_fmu), [switch])
-    cfg = config(tmp_path, 200)
-    # the shipped limits, not the tolerant ones: a fault must trip at the configured counts
-    cfg.write_text(cfg.read_text().replace("\nmax_missed = 40 ", "\nmax_missed = 5 ")
-                   .replace("\nmax_age_ms = 200.0 ", "\nmax_age_ms = 100.0 "))
+    cfg = config(tmp_path, 200, shipped_limits)
     try:
         p = run(hil_bin, cfg, twin, controller_fmu, tmp_path / "log.csv", 2.0)
     finally:

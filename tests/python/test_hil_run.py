@@ -1,0 +1,84 @@
+"""The tools that start a HIL run (cosim/uvms_cosim/hil_run.py and `python -m uvms_cosim
+twin-run`) neither hang nor take a wrong file for the right one.
+
+- The runner's configuration is derived by parsing hil/config/twin.toml and writing TOML: the
+  rate's fields follow the rate, the rest is the shipped file's, and a file of another shape is
+  a ValueError, also under `python -O`.
+"""
+import subprocess
+import sys
+import tomllib
+
+import pytest
+
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "cosim"))
+from uvms_cosim import hil_run  # noqa: E402
+
+SHIPPED = ROOT / "hil" / "config" / "twin.toml"
+
+
+def load(path):
+    with open(path, "rb") as f:
+        return tomllib.load(f)
+
+
+def changes(a, b, prefix=""):
+    """The dotted keys whose values differ between the tables `a` and `b`."""
+    out = set()
+    for k in set(a) | set(b):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out |= changes(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.add(prefix + k)
+    return out
+
+
+@pytest.mark.parametrize("rate_hz", [100, 1000])
+def test_the_config_follows_the_rate_and_keeps_the_rest(tmp_path, rate_hz):
+    shipped = load(SHIPPED)
+    got = load(hil_run.twin_config(tmp_path / "run.toml", rate_hz, "/t", duration=3.0))
+    assert got["loop"]["rate_hz"] == rate_hz and got["imu"]["output_hz"] == rate_hz
+    assert got["loop"]["duration_s"] == 3.0
+    assert got["controller"]["fmu"] == "/t/fmu/UvmsZmpController.fmu"
+    assert got["twin"]["ports_file"] == "/t/twin/ports.toml"
+    tolerant = {"loop.rate_hz", "loop.duration_s", "imu.output_hz", "servos.max_missed",
+                "imu.max_age_ms", "controller.fmu", "log.path", "twin.ports_file"}
+    if rate_hz > 250:
+        assert got["servos"]["baud"] == 4000000 and got["servos"]["turnaround_us"] == 0
+        assert got["servos"]["timeout_ms"] == 0.8
+        tolerant |= {"servos.baud", "servos.turnaround_us", "servos.timeout_ms",
+                     "safety.max_late_periods", "safety.max_overruns"}
+    else:
+        assert got["servos"]["baud"] == shipped["servos"]["baud"]
+    assert changes(shipped, got) == tolerant
+
+
+def test_an_edit_comes_last(tmp_path):
+    def edit(cfg):
+        cfg["servos"]["max_missed"] = 5
+        cfg["signals"] = {"log": []}
+
+    got = load(hil_run.twin_config(tmp_path / "run.toml", 200, "/t", edit=edit))
+    assert got["servos"]["max_missed"] == 5 and got["signals"] == {"log": []}
+
+
+@pytest.mark.parametrize("optimize", [[], ["-O"]], ids=["plain", "python_O"])
+def test_a_config_of_another_shape_is_an_error(tmp_path, optimize):
+    text = SHIPPED.read_text()
+    other = tmp_path / "other.toml"
+    other.write_text(text.replace("\nmax_missed = 5 ", "\nmax_misses = 5 ", 1))
+    assert other.read_text() != text
+    code = ("import sys; from uvms_cosim import hil_run\n"
+            "try:\n"
+            f"    hil_run.twin_config({str(tmp_path / 'run.toml')!r}, 200, '/t',"
+            f" source={str(other)!r})\n"
+            "except ValueError as e:\n"
+            "    print(e); sys.exit(3)\n")
+    p = subprocess.run([sys.executable, *optimize, "-c", code], cwd=ROOT / "cosim",
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "[servos] has no max_missed" in p.stdout
+    assert not (tmp_path / "run.toml").exists()
