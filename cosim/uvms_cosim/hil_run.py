@@ -41,41 +41,72 @@ def section_iv_plant_params(controller_fmu: str, plant_fmu: str) -> Dict[str, fl
 FAST_RATE_HZ = 250
 
 
+def _tail(path: Path, size: int = 4000) -> str:
+    """The last `size` bytes of the file `path` as text, or a note that it cannot be read."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(f.tell() - size, 0))
+            return f.read().decode(errors="replace")
+    except OSError as e:
+        return f"({path}: {e.strerror})"
+
+
 class Twin:
     """The digital twin (hil/twin) in lock-step with the runner: one plant step per Sync Write
     of goal positions, the command applied one cycle later (the co-simulation's Jacobi order),
-    an IMU sample per step. Started in `workdir`, which gets its ports file and fake sysfs."""
+    an IMU sample per step. Started in `workdir`, which gets its ports file, its fake sysfs and
+    its standard error (twin.stderr, or `stderr_path`)."""
 
     def __init__(self, plant_fmu: str, workdir: Path, rate_hz: float, params: Dict[str, float],
-                 faults: Sequence[str] = (), python: str = sys.executable):
+                 faults: Sequence[str] = (), python: str = sys.executable,
+                 stderr_path: Optional[Path] = None, start_timeout: float = 30.0):
         workdir = Path(workdir).resolve()
         self.ports = workdir / "ports.toml"
+        self.stderr_path = Path(stderr_path) if stderr_path else workdir / "twin.stderr"
         cmd = [python, "-m", "uvms_twin", "--quiet", "--plant", str(Path(plant_fmu).resolve()),
                "--baud", "4000000" if rate_hz > FAST_RATE_HZ else "1000000",
-               "--ports-file", str(self.ports), "--sysfs-root", str(Path(workdir) / "sys"),
+               "--ports-file", str(self.ports), "--sysfs-root", str(workdir / "sys"),
                "--lockstep", "--step", repr(1.0 / rate_hz), "--command-delay", "1",
                "--imu-rate", "step"]
         for k, v in params.items():
             cmd += ["--plant-param", f"{k}={v}"]
         for f in faults:
             cmd += ["--fault", f]
-        self.proc = subprocess.Popen(cmd, cwd=ROOT / "hil" / "twin", stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.PIPE, text=True)
-        t0 = time.monotonic()
+        # A file, not a pipe: nothing reads the twin's standard error while it runs, and a full
+        # pipe would block it.
+        with open(self.stderr_path, "wb") as err:
+            self.proc = subprocess.Popen(cmd, cwd=ROOT / "hil" / "twin",
+                                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                         stderr=err)
+        try:
+            self._wait_for_ports(start_timeout)
+        except BaseException:
+            self.close()
+            raise
+
+    def _wait_for_ports(self, timeout: float) -> None:
+        t_end = time.monotonic() + timeout
         while not self.ports.is_file():
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"the twin exited: {self.proc.stderr.read()}")
-            if time.monotonic() - t0 > 30:
-                self.close()
-                raise RuntimeError("no ports file from the twin in 30 s")
+            code = self.proc.poll()
+            if code is not None:
+                raise RuntimeError(f"the twin exited with status {code} before writing "
+                                   f"{self.ports}; {self.stderr_path} ends with:\n"
+                                   f"{_tail(self.stderr_path)}")
+            if time.monotonic() > t_end:
+                raise RuntimeError(f"no ports file from the twin in {timeout:g} s; "
+                                   f"{self.stderr_path} ends with:\n"
+                                   f"{_tail(self.stderr_path)}")
             time.sleep(0.05)
 
     def close(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
 
     def __enter__(self):
         return self

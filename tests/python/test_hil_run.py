@@ -4,7 +4,10 @@ twin-run`) neither hang nor take a wrong file for the right one.
 - The runner's configuration is derived by parsing hil/config/twin.toml and writing TOML: the
   rate's fields follow the rate, the rest is the shipped file's, and a file of another shape is
   a ValueError, also under `python -O`.
+- The twin's standard error goes to a file: a flood of warnings does not block it, and an early
+  exit names the file's tail.
 """
+import shlex
 import subprocess
 import sys
 import tomllib
@@ -82,3 +85,43 @@ def test_a_config_of_another_shape_is_an_error(tmp_path, optimize):
     assert p.returncode == 3, p.stdout + p.stderr
     assert "[servos] has no max_missed" in p.stdout
     assert not (tmp_path / "run.toml").exists()
+
+
+def wrapper(tmp_path, body):
+    """An executable standing in for Python: runs the shell lines `body`, then the real Python
+    in the same process (exec), so the twin keeps the pid that Popen saw."""
+    w = tmp_path / "python"
+    w.write_text(f"#!/bin/sh\n{body}\nexec {shlex.quote(sys.executable)} \"$@\"\n")
+    w.chmod(0o755)
+    return str(w)
+
+
+# 32 bytes a line: 320 KiB of warnings, five times a pipe's 64 KiB
+FLOOD = (f"{shlex.quote(sys.executable)} -c "
+         "'import sys; sys.stderr.write(\"warning: one line of a flood\\n\" * 10240)'")
+
+
+def test_a_flood_on_stderr_does_not_block_the_twin(plant_fmu, tmp_path):
+    twin = hil_run.Twin(plant_fmu, tmp_path, 200, {}, python=wrapper(tmp_path, FLOOD))
+    try:
+        assert twin.proc.poll() is None
+        assert twin.ports.is_file()
+    finally:
+        twin.close()
+    assert twin.stderr_path == tmp_path / "twin.stderr"
+    assert twin.stderr_path.read_text().count("warning: one line of a flood\n") == 10240
+
+
+def test_an_early_exit_gives_the_tail_of_stderr(plant_fmu, tmp_path):
+    python = wrapper(tmp_path, f"{FLOOD}\necho 'the last words' >&2\nexit 7")
+    with pytest.raises(RuntimeError) as e:
+        hil_run.Twin(plant_fmu, tmp_path, 200, {}, python=python)
+    msg = str(e.value)
+    assert "exited with status 7" in msg and msg.rstrip().endswith("the last words"), msg
+    assert str(tmp_path / "twin.stderr") in msg
+    assert len(msg) < 5000
+
+
+def test_a_twin_that_cannot_start_says_why(tmp_path):
+    with pytest.raises(RuntimeError, match="no plant FMU at"):
+        hil_run.Twin(str(tmp_path / "missing.fmu"), tmp_path, 200, {})
