@@ -52,11 +52,24 @@ def _tail(path: Path, size: int = 4000) -> str:
         return f"({path}: {e.strerror})"
 
 
+def _ports_pid(path: Path) -> Optional[int]:
+    """The pid a twin's ports file names, or None while there is no whole file naming one."""
+    try:
+        with open(path, "rb") as f:
+            pid = tomllib.load(f).get("pid")
+    except (OSError, tomllib.TOMLDecodeError):
+        return None
+    return pid if isinstance(pid, int) else None
+
+
 class Twin:
     """The digital twin (hil/twin) in lock-step with the runner: one plant step per Sync Write
     of goal positions, the command applied one cycle later (the co-simulation's Jacobi order),
     an IMU sample per step. Started in `workdir`, which gets its ports file, its fake sysfs and
-    its standard error (twin.stderr, or `stderr_path`)."""
+    its standard error (twin.stderr, or `stderr_path`).
+
+    The start-up waits for a ports file that names the pid of the twin just started. A ports
+    file already there is an earlier twin's, so it is removed first."""
 
     def __init__(self, plant_fmu: str, workdir: Path, rate_hz: float, params: Dict[str, float],
                  faults: Sequence[str] = (), python: str = sys.executable,
@@ -73,6 +86,7 @@ class Twin:
             cmd += ["--plant-param", f"{k}={v}"]
         for f in faults:
             cmd += ["--fault", f]
+        self.ports.unlink(missing_ok=True)
         # A file, not a pipe: nothing reads the twin's standard error while it runs, and a full
         # pipe would block it.
         with open(self.stderr_path, "wb") as err:
@@ -87,15 +101,15 @@ class Twin:
 
     def _wait_for_ports(self, timeout: float) -> None:
         t_end = time.monotonic() + timeout
-        while not self.ports.is_file():
+        while _ports_pid(self.ports) != self.proc.pid:
             code = self.proc.poll()
             if code is not None:
                 raise RuntimeError(f"the twin exited with status {code} before writing "
                                    f"{self.ports}; {self.stderr_path} ends with:\n"
                                    f"{_tail(self.stderr_path)}")
             if time.monotonic() > t_end:
-                raise RuntimeError(f"no ports file from the twin in {timeout:g} s; "
-                                   f"{self.stderr_path} ends with:\n"
+                raise RuntimeError(f"no ports file naming pid {self.proc.pid} from the twin in "
+                                   f"{timeout:g} s; {self.stderr_path} ends with:\n"
                                    f"{_tail(self.stderr_path)}")
             time.sleep(0.05)
 

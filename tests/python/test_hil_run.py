@@ -6,6 +6,8 @@ twin-run`) neither hang nor take a wrong file for the right one.
   a ValueError, also under `python -O`.
 - The twin's standard error goes to a file: a flood of warnings does not block it, and an early
   exit names the file's tail.
+- The start-up waits for the ports file of the twin just started: a stale one, or one naming
+  another pid, is not taken.
 """
 import shlex
 import subprocess
@@ -105,7 +107,7 @@ def test_a_flood_on_stderr_does_not_block_the_twin(plant_fmu, tmp_path):
     twin = hil_run.Twin(plant_fmu, tmp_path, 200, {}, python=wrapper(tmp_path, FLOOD))
     try:
         assert twin.proc.poll() is None
-        assert twin.ports.is_file()
+        assert hil_run._ports_pid(twin.ports) == twin.proc.pid
     finally:
         twin.close()
     assert twin.stderr_path == tmp_path / "twin.stderr"
@@ -125,3 +127,26 @@ def test_an_early_exit_gives_the_tail_of_stderr(plant_fmu, tmp_path):
 def test_a_twin_that_cannot_start_says_why(tmp_path):
     with pytest.raises(RuntimeError, match="no plant FMU at"):
         hil_run.Twin(str(tmp_path / "missing.fmu"), tmp_path, 200, {})
+
+
+def test_a_stale_ports_file_is_not_taken(plant_fmu, tmp_path):
+    ports = tmp_path / "ports.toml"
+    ports.write_text('servo_port = "/dev/pts/999999"\npid = 1\n')
+    twin = hil_run.Twin(plant_fmu, tmp_path, 200, {})
+    try:
+        info = load(ports)
+        assert info["pid"] == twin.proc.pid
+        assert info["servo_port"] != "/dev/pts/999999"
+    finally:
+        twin.close()
+
+
+def test_a_ports_file_of_another_pid_is_not_taken(plant_fmu, tmp_path):
+    # written after the stale file's removal, before the twin writes its own
+    ports = tmp_path / "ports.toml"
+    python = wrapper(tmp_path, f"printf 'pid = 1\\n' > {shlex.quote(str(ports))}")
+    twin = hil_run.Twin(plant_fmu, tmp_path, 200, {}, python=python)
+    try:
+        assert load(ports)["pid"] == twin.proc.pid
+    finally:
+        twin.close()
