@@ -89,7 +89,8 @@ def main(argv=None) -> int:
                     help="what ran (the figure's title starts with it)")
     tw = sub.add_parser("twin-run", help="Section IV RR through uvms-hil against the twin")
     tw.add_argument("--hil", required=True, help="the uvms-hil binary")
-    tw.add_argument("--rate", type=float, default=200.0, help="loop rate [Hz] (default 200)")
+    tw.add_argument("--rate", type=float, default=200.0,
+                    help="the rate of the runner and the twin [Hz] (default 200)")
     tw.add_argument("--out", default=str(fmus.parent / "figures"), help="figure folder")
     tw.add_argument("--work", default=str(fmus.parent / "hil"), help="log and twin folder")
     args = ap.parse_args(argv)
@@ -114,19 +115,19 @@ def main(argv=None) -> int:
         import subprocess
         work = Path(args.work)
         work.mkdir(parents=True, exist_ok=True)
-        for stale in ("ports.toml",):
-            (work / stale).unlink(missing_ok=True)
         params = hil_run.section_iv_plant_params(args.controller, args.plant)
         log = work / "twin_section_iv_rr.csv"
+        # the runner at the twin's rate: hil/config/twin.toml is at 200 Hz
+        cfg = hil_run.twin_config(work / "twin.toml", args.rate, str(fmus.parent), 6.0)
         with hil_run.Twin(args.plant, work, args.rate, params) as twin:
-            p = subprocess.run([args.hil, "run", "--config",
-                                str(ROOT / "hil" / "config" / "twin.toml"),
+            p = subprocess.run([args.hil, "run", "--config", str(cfg),
                                 "--fmu", args.controller, "--ports-file", str(twin.ports),
                                 "--log", str(log), "--duration", "6"],
                                capture_output=True, text=True, timeout=300)
         print(p.stdout, end="")
         if p.returncode != 0:
             print(p.stderr, file=sys.stderr, end="")
+            print(f"the twin's standard error: {twin.stderr_path}", file=sys.stderr)
             return p.returncode
         (work / "twin_section_iv_rr_summary.txt").write_text(p.stdout)
         argv2 = ["--controller", args.controller, "--plant", args.plant, "hil", "--log",

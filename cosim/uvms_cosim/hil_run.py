@@ -164,8 +164,8 @@ def twin_config(path, rate_hz: float, target_dir: str, duration: Optional[float]
     pseudo-terminal (its fake latency timer of 1 ms is an FTDI adapter's best setting; a real rig
     at 1 kHz needs a native UART or a low-latency adapter, and the runner refuses the rate
     otherwise). `edit`, if given, changes the parsed configuration last. A source without a
-    table or key set here raises ValueError. Used by tests/python/test_hil_*.py,
-    scripts/bench_hil.sh and scripts/bench_hil_compare.py."""
+    table or key set here raises ValueError. Used by `python -m uvms_cosim twin-run`,
+    tests/python/test_hil_*.py, scripts/bench_hil.sh and scripts/bench_hil_compare.py."""
     source = Path(source) if source else ROOT / "hil" / "config" / "twin.toml"
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"rate {rate_hz} Hz: must be positive and finite")

@@ -8,7 +8,9 @@ twin-run`) neither hang nor take a wrong file for the right one.
   exit names the file's tail.
 - The start-up waits for the ports file of the twin just started: a stale one, or one naming
   another pid, is not taken.
+- `twin-run --rate R` runs the runner at R, the rate the twin steps at.
 """
+import json
 import shlex
 import subprocess
 import sys
@@ -16,7 +18,7 @@ import tomllib
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, hil_binary
 
 sys.path.insert(0, str(ROOT / "cosim"))
 from uvms_cosim import hil_run  # noqa: E402
@@ -150,3 +152,27 @@ def test_a_ports_file_of_another_pid_is_not_taken(plant_fmu, tmp_path):
         assert load(ports)["pid"] == twin.proc.pid
     finally:
         twin.close()
+
+
+@pytest.fixture(scope="module")
+def hil_bin():
+    return hil_binary("release")
+
+
+def test_twin_run_runs_the_runner_at_the_rate(hil_bin, controller_fmu, plant_fmu, tmp_path):
+    """100 Hz, not the 200 Hz of hil/config/twin.toml: the log's period is 10 ms, and x_zmp
+    follows the co-simulation at 10 ms."""
+    work, out = tmp_path / "work", tmp_path / "figures"
+    p = subprocess.run([sys.executable, "-m", "uvms_cosim", "--controller", controller_fmu,
+                        "--plant", plant_fmu, "twin-run", "--hil", hil_bin, "--rate", "100",
+                        "--work", str(work), "--out", str(out)],
+                       cwd=ROOT / "cosim", capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    log = hil_run.read_log(work / "twin_section_iv_rr.csv")
+    assert log["t"][1] - log["t"][0] == pytest.approx(0.01)
+    assert 590 <= len(log["t"]) <= 601, len(log["t"])
+    assert load(work / "twin.toml")["loop"]["rate_hz"] == 100.0
+    figs = json.loads((out / "hil_twin_section_iv_rr.json").read_text())
+    print(figs)
+    assert figs["x_zmp_max_difference"] <= 2e-3, figs
+    assert figs["input_refused_cycles"] == 0, figs
