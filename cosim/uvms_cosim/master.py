@@ -66,12 +66,14 @@ _STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pend
 
 
 def _record(env, instance, status, category, message):
-    name = instance.decode()
+    # An FMU may pass NULL (None here) or bytes that are not UTF-8: "?" and replaced bytes.
+    name, category, message = ("?" if s is None else s.decode(errors="replace")
+                               for s in (instance, category, message))
     sink = _SINKS.get(name)
     if sink is None:  # an instance without a sink: print, as fmpy would
-        print(f"[{_STATUS.get(status, status)}] {name}: {message.decode()}")
+        print(f"[{_STATUS.get(status, status)}] {name}: {message}")
     else:
-        sink(status, category.decode(), message.decode())
+        sink(status, category, message)
 
 
 def register_log_sink(instance: str, sink: Optional[Callable[[int, str, str], None]]) -> None:
