@@ -67,6 +67,37 @@ def test_clean_exit_on_signal(tmp_path, sig):
     assert not os.path.exists(info["servo_port"]) and not os.path.exists(info["imu_port"])
 
 
+# The twin with its ports file written through a wrapper that sends SIGTERM to the twin itself
+# the moment the file is in place: the earliest a watcher of the file could send it.
+SIGTERM_ON_PORTS_FILE = """
+import os, signal, sys
+from uvms_twin import twin
+write = twin._write_ports_file
+def write_then_sigterm(path, info):
+    write(path, info)
+    os.kill(os.getpid(), signal.SIGTERM)
+twin._write_ports_file = write_then_sigterm
+from uvms_twin.__main__ import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_sigterm_as_soon_as_the_ports_file_appears(tmp_path):
+    ports = tmp_path / "ports.toml"
+    sysfs = tmp_path / "sys"
+    env = dict(os.environ, PYTHONPATH=str(TWIN_DIR))
+    p = subprocess.run([sys.executable, "-c", SIGTERM_ON_PORTS_FILE, "--plant", str(PLANT_FMU),
+                        "--ports-file", str(ports), "--sysfs-root", str(sysfs),
+                        "--control", str(tmp_path / "control.sock")],
+                       cwd=str(TWIN_DIR), env=env, capture_output=True, text=True, timeout=60)
+    # the orderly stop: exit status 0, everything the twin made removed
+    assert p.returncode == 0, (p.returncode, p.stderr)
+    assert not ports.exists() and not (tmp_path / "control.sock").exists()
+    assert not sysfs.exists()
+    # the handler only asks for the stop: the start-up ends (the ports printed), then the loop
+    assert "servo_port = " in p.stdout
+
+
 def test_quit_command_and_bad_arguments(tmp_path):
     ports = tmp_path / "p.toml"
     proc = spawn("--ports-file", str(ports), "--quiet")

@@ -1232,20 +1232,30 @@ def read_ports_file(path: str) -> Dict[str, object]:
 
 def run(cfg: Config) -> int:
     """Runs the twin until SIGTERM / SIGINT / the control command quit. Returns 0."""
-    twin = Twin(cfg)
+    # The handlers are in place before the ports file is written: a SIGTERM as soon as it
+    # appears stops the twin in order.
+    stop = []
+    twin: Optional[Twin] = None
+
+    def on_signal(*_) -> None:
+        stop.append(True)
+        if twin is not None:
+            twin.request_stop()
+
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        info = twin.open()
-        old = {}
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            old[sig] = signal.signal(sig, lambda *_: twin.request_stop())
-        if not cfg.quiet:
-            sys.stdout.write(ports_text(info))
-            sys.stdout.flush()
+        twin = Twin(cfg)
         try:
+            if stop:  # a signal while the plant FMU loaded
+                return 0
+            info = twin.open()
+            if not cfg.quiet:
+                sys.stdout.write(ports_text(info))
+                sys.stdout.flush()
             twin.serve()
         finally:
-            for sig, h in old.items():
-                signal.signal(sig, h)
+            twin.close()
     finally:
-        twin.close()
+        for sig, h in old.items():
+            signal.signal(sig, h)
     return 0
