@@ -95,6 +95,7 @@ run_twin() {  # rate_hz
     step="$("$py" -c "print(repr(1.0 / $rate))")"
     baud=$(( rate > 250 ? 4000000 : 1000000 ))
     mkdir -p "$wd"
+    rm -f "$wd/ports.toml"   # an earlier run's would pass the wait for this twin's
     make_config "$rate" "$wd/twin.toml"
     local args=()
     for p in "${plant_params[@]}"; do args+=(--plant-param "$p"); done
@@ -104,12 +105,14 @@ run_twin() {  # rate_hz
         --ports-file "$wd/ports.toml" --sysfs-root "$wd/sys" --lockstep --step "$step" \
         --command-delay 1 --imu-rate step "${args[@]}" >/dev/null 2>"$wd/twin.stderr") &
     twin_pid=$!
+    # the twin's ports file names its pid (exec keeps the subshell's)
     for _ in $(seq 300); do
-        [[ -f "$wd/ports.toml" ]] && break
-        kill -0 "$twin_pid" 2>/dev/null || { cat "$wd/twin.stderr" >&2; echo "bench_hil.sh: the twin exited" >&2; exit 1; }
+        grep -qx "pid = $twin_pid" "$wd/ports.toml" 2>/dev/null && break
+        kill -0 "$twin_pid" 2>/dev/null || { tail -n 40 "$wd/twin.stderr" >&2; echo "bench_hil.sh: the twin exited" >&2; exit 1; }
         sleep 0.1
     done
-    [[ -f "$wd/ports.toml" ]] || { echo "bench_hil.sh: no ports file from the twin in 30 s" >&2; exit 1; }
+    grep -qx "pid = $twin_pid" "$wd/ports.toml" 2>/dev/null \
+        || { tail -n 40 "$wd/twin.stderr" >&2; echo "bench_hil.sh: no ports file naming pid $twin_pid from the twin in 30 s" >&2; exit 1; }
     local rc=0 TIMEFORMAT="%R %U %S"
     local prefix=()
     read -r -a prefix <<<"${BENCH_HIL_RUNNER_PREFIX:-}"

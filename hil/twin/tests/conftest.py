@@ -47,13 +47,16 @@ class TwinProcess:
             cmd += ["--log", str(self.log_file), "--log-imu"]
         cmd += list(args)
         env = dict(os.environ, PYTHONPATH=str(TWIN_DIR))
-        self.proc = subprocess.Popen(cmd, cwd=str(TWIN_DIR), env=env,
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        # standard error to a file: an unread pipe would block the twin once full
+        self.stderr_file = tmp / "twin.stderr"
+        with open(self.stderr_file, "wb") as err:
+            self.proc = subprocess.Popen(cmd, cwd=str(TWIN_DIR), env=env,
+                                         stdout=subprocess.DEVNULL, stderr=err)
         deadline = time.monotonic() + 20
-        while not self.ports_file.exists():
+        while not self._started():
             if self.proc.poll() is not None:
                 raise RuntimeError(f"twin exited {self.proc.returncode}: "
-                                   f"{self.proc.stderr.read().decode()}")
+                                   f"{self.stderr_file.read_text()[-4000:]}")
             if time.monotonic() > deadline:
                 self.stop()
                 raise RuntimeError("twin did not write its ports file in time")
@@ -62,6 +65,13 @@ class TwinProcess:
         self.servo_port = self.info["servo_port"]
         self.imu_port = self.info["imu_port"]
         self.control = Control(self.info["control_socket"])
+
+    def _started(self) -> bool:
+        """The ports file is there and names this twin's pid."""
+        try:
+            return read_ports_file(str(self.ports_file)).get("pid") == self.proc.pid
+        except (OSError, ValueError):
+            return False
 
     def ctl(self, line: str) -> dict:
         reply = self.control(line)
@@ -88,8 +98,6 @@ class TwinProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)
-        self.proc.stdout.close()
-        self.proc.stderr.close()
         return self.proc.returncode
 
 
