@@ -2,7 +2,9 @@
 //! model's cdylib) forwards every `#[no_mangle]` symbol to one function here.
 //!
 //! Every function follows the same shape, borrowed from rustls-ffi's boundary:
-//! 1. turn the `fmi2Component` into `&mut Instance<M>` (NULL or a foreign pointer: fmi2Error);
+//! 1. turn the `fmi2Component` into `&mut Instance<M>`, after reading its magic through a raw
+//!    pointer (NULL, a foreign or a freed pointer: fmi2Error, and a line on stderr for the
+//!    latter two, as there is no instance to log through);
 //! 2. inside `catch_unwind`: check poisoning and the state-machine table, then check every
 //!    pointer argument with `try_slice!`/`try_mut!` (NULL: fmi2Error and a log line naming
 //!    the argument), then call the safe code in `instance.rs`;
@@ -99,21 +101,63 @@ unsafe fn mut_slice_or_null<'a, T>(ptr: *mut T, len: usize) -> Option<&'a mut [T
     }
 }
 
-/// The instance behind `c`, if `c` is one of ours and alive.
+/// The instance behind `c`, if `c` is one of ours and alive; otherwise `None`, and for a
+/// non-NULL `c` one line on the process's stderr naming `f` (there is no instance, so no
+/// importer callback to log through).
+///
+/// The magic is read through a raw pointer before any reference is made, so a foreign object or
+/// a freed instance (whose magic `free_instance` overwrites) is refused without ever being
+/// treated as an `Instance<M>`.
 ///
 /// # Safety
-/// `c` is NULL or a pointer returned by [`instantiate`] of the same model type; a freed pointer
-/// is caught only while its memory still reads as freed (best effort; using it is the
-/// importer's bug).
-unsafe fn instance_mut<'a, M: Model>(c: fmi2Component) -> Option<&'a mut Instance<M>> {
+/// `c` is NULL, a live pointer returned by [`instantiate`] for the same model type, or a pointer
+/// to at least 8 readable bytes that do not hold the instance magic (a foreign object, or a
+/// freed instance whose memory still reads as freed). What the check cannot tell apart is the
+/// importer's bug: a pointer into unmapped memory, and a live instance of another model built
+/// with this layer in the same process (it carries the same magic).
+unsafe fn instance_mut<'a, M: Model>(c: fmi2Component, f: Function) -> Option<&'a mut Instance<M>> {
     if c.is_null() {
         return None;
     }
     let inst = c.cast::<Instance<M>>();
-    // SAFETY: `c` came from `Box::into_raw` of an `Instance<M>` (caller's contract), so it is
-    // aligned and dereferenceable; the magic distinguishes it from stray pointers.
-    let inst = unsafe { &mut *inst };
-    (inst.magic == INSTANCE_MAGIC).then_some(inst)
+    if !inst.is_aligned() {
+        not_an_instance::<M>(f, c, "is misaligned, so not an instance of this FMU");
+        return None;
+    }
+    // `Instance` is `repr(C)` with the magic first, at offset 0 for every `M` (asserted in
+    // `Instance::LAYOUT`): the first 8 bytes behind `c` are the magic of an instance.
+    // SAFETY: `c` is aligned for `Instance<M>` (so for `u64`) and, by the contract above, points
+    // to at least 8 readable bytes; the read copies them and makes no reference.
+    let magic = unsafe { std::ptr::read(c.cast::<u64>()) };
+    if magic != INSTANCE_MAGIC {
+        let what = if magic == DEAD_MAGIC {
+            "is a freed instance"
+        } else {
+            "is not an instance of this FMU"
+        };
+        not_an_instance::<M>(f, c, what);
+        return None;
+    }
+    // SAFETY: by the contract above, a pointer that reads as the magic is the live, aligned
+    // `Instance<M>` that `instantiate::<M>` boxed (`free_instance` overwrites the magic before
+    // the box is freed), and the importer calls one function of an instance at a time (FMI
+    // 2.0), so the reference is unique for the call.
+    Some(unsafe { &mut *inst })
+}
+
+/// The line for a component that fails the pointer check, on stderr: the only place left to
+/// report to without an instance.
+#[cold]
+#[inline(never)]
+fn not_an_instance<M: Model>(f: Function, c: fmi2Component, what: &str) {
+    use std::io::Write as _;
+    let model = catch_unwind(|| M::description().model_identifier).unwrap_or("?");
+    // Best effort: a failed write to stderr must not turn into a panic at the C boundary.
+    let _ = writeln!(
+        std::io::stderr(),
+        "{model}: {}: refused: fmi2Component {c:p} {what}",
+        f.c_name()
+    );
 }
 
 fn panic_message(payload: &(dyn std::any::Any + Send)) -> &str {
@@ -126,13 +170,14 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> &str {
     }
 }
 
-/// Step 1 of the module doc: the instance behind `c`, or `return fmi2Error` (nothing can be
-/// logged without an instance).
+/// Step 1 of the module doc: the instance behind `c`, or `return fmi2Error` (with a line on
+/// stderr for a non-NULL `c`: without an instance there is no importer logger).
 macro_rules! instance_or_error {
-    ($c:expr) => {
+    ($c:expr, $f:expr) => {
         // SAFETY: by the FMI contract `c` is NULL or a live instance created by this FMU's
-        // fmi2Instantiate, i.e. by `instantiate::<M>`.
-        match unsafe { instance_mut::<M>($c) } {
+        // fmi2Instantiate, i.e. by `instantiate::<M>`; anything else that is readable is
+        // refused by the magic check before a reference is made.
+        match unsafe { instance_mut::<M>($c, $f) } {
             Some(inst) => inst,
             None => return fmi2Error,
         }
@@ -269,7 +314,7 @@ unsafe fn opt_cstr<'a>(p: *const c_char) -> Option<&'a CStr> {
 /// `c` is NULL or a live pointer from [`instantiate`]; it is dangling afterwards.
 pub unsafe fn free_instance<M: Model>(c: fmi2Component) {
     // SAFETY: forwarded contract.
-    let Some(inst) = (unsafe { instance_mut::<M>(c) }) else {
+    let Some(inst) = (unsafe { instance_mut::<M>(c, Function::FreeInstance) }) else {
         return;
     };
     inst.trace(Function::FreeInstance, format_args!(""));
@@ -292,7 +337,7 @@ pub unsafe fn set_debug_logging<M: Model>(
     categories: *const fmi2String,
 ) -> fmi2Status {
     let f = Function::SetDebugLogging;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let names = try_slice!(inst, f, categories, n_categories);
         let mut cats = Vec::with_capacity(names.len());
         for &p in names {
@@ -317,7 +362,7 @@ pub unsafe fn setup_experiment<M: Model>(
     stop_time: fmi2Real,
 ) -> fmi2Status {
     let f = Function::SetupExperiment;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         inst.trace(
             f,
             format_args!("tolerance={tolerance}, start={start_time}, stop={stop_time}"),
@@ -337,7 +382,7 @@ macro_rules! simple_call {
         /// `c` is NULL or a live instance of this model.
         pub unsafe fn $name<M: Model>(c: fmi2Component) -> fmi2Status {
             let f = Function::$function;
-            guarded(instance_or_error!(c), f, |inst| {
+            guarded(instance_or_error!(c, f), f, |inst| {
                 inst.trace(f, format_args!(""));
                 inst.$method()
             })
@@ -367,7 +412,7 @@ pub unsafe fn get_real<M: Model>(
     value: *mut fmi2Real,
 ) -> fmi2Status {
     let f = Function::GetReal;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let vr = try_slice!(inst, f, vr, nvr);
         let value = try_mut_slice!(inst, f, value, nvr);
         inst.get_values(f, BaseType::Real, vr, value, |m, r| m.get_real(r))
@@ -383,7 +428,7 @@ pub unsafe fn get_integer<M: Model>(
     value: *mut fmi2Integer,
 ) -> fmi2Status {
     let f = Function::GetInteger;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let vr = try_slice!(inst, f, vr, nvr);
         let value = try_mut_slice!(inst, f, value, nvr);
         inst.get_values(f, BaseType::Integer, vr, value, |m, r| m.get_integer(r))
@@ -399,7 +444,7 @@ pub unsafe fn get_boolean<M: Model>(
     value: *mut fmi2Boolean,
 ) -> fmi2Status {
     let f = Function::GetBoolean;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let vr = try_slice!(inst, f, vr, nvr);
         let value = try_mut_slice!(inst, f, value, nvr);
         inst.get_values(f, BaseType::Boolean, vr, value, |m, r| {
@@ -417,7 +462,7 @@ pub unsafe fn get_string<M: Model>(
     value: *mut fmi2String,
 ) -> fmi2Status {
     let f = Function::GetString;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let vr = try_slice!(inst, f, vr, nvr);
         let value = try_mut_slice!(inst, f, value, nvr);
         inst.get_values(f, BaseType::String, vr, value, |m, r| {
@@ -435,7 +480,7 @@ pub unsafe fn set_real<M: Model>(
     value: *const fmi2Real,
 ) -> fmi2Status {
     let f = Function::SetReal;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let vr = try_slice!(inst, f, vr, nvr);
         let value = try_slice!(inst, f, value, nvr);
         inst.set_values(f, BaseType::Real, vr, value, |m, r, v| m.set_real(r, v))
@@ -451,7 +496,7 @@ pub unsafe fn set_integer<M: Model>(
     value: *const fmi2Integer,
 ) -> fmi2Status {
     let f = Function::SetInteger;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let vr = try_slice!(inst, f, vr, nvr);
         let value = try_slice!(inst, f, value, nvr);
         inst.set_values(f, BaseType::Integer, vr, value, |m, r, v| {
@@ -469,7 +514,7 @@ pub unsafe fn set_boolean<M: Model>(
     value: *const fmi2Boolean,
 ) -> fmi2Status {
     let f = Function::SetBoolean;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let vr = try_slice!(inst, f, vr, nvr);
         let value = try_slice!(inst, f, value, nvr);
         inst.set_values(f, BaseType::Boolean, vr, value, |m, r, v| {
@@ -487,7 +532,7 @@ pub unsafe fn set_string<M: Model>(
     value: *const fmi2String,
 ) -> fmi2Status {
     let f = Function::SetString;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let vr = try_slice!(inst, f, vr, nvr);
         let value = try_slice!(inst, f, value, nvr);
         if value.iter().any(|p| p.is_null()) {
@@ -515,8 +560,12 @@ unsafe fn snapshot_mut<'a, M: Model>(
         return None;
     }
     let p = s.cast::<Snapshot<M>>();
-    // SAFETY: `repr(C)` puts `magic` and `guid_hash` first in every `Snapshot<_>`, so these
-    // two reads are valid for a snapshot of any model built with this layer.
+    if !p.is_aligned() {
+        return None;
+    }
+    // SAFETY: `repr(C)` puts `magic` and `guid_hash` first in every `Snapshot<_>` (asserted in
+    // `Instance::LAYOUT`), so these two reads are valid for a snapshot of any model built with
+    // this layer; they copy the two fields and make no reference.
     let (magic, guid_hash) = unsafe { ((*p).magic, (*p).guid_hash) };
     if magic != SNAPSHOT_MAGIC || guid_hash != inst.guid_hash {
         return None;
@@ -529,7 +578,7 @@ unsafe fn snapshot_mut<'a, M: Model>(
 /// FMI contract for fmi2GetFMUstate.
 pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate) -> fmi2Status {
     let f = Function::GetFMUstate;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let state = try_mut!(inst, f, state);
         if state.is_null() {
             *state = Box::into_raw(Box::new(inst.snapshot())).cast();
@@ -553,7 +602,7 @@ pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate
 /// FMI contract for fmi2SetFMUstate.
 pub unsafe fn set_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate) -> fmi2Status {
     let f = Function::SetFMUstate;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         if state.is_null() {
             return inst.refuse(f, format_args!("argument 'FMUstate' is NULL"));
         }
@@ -575,7 +624,7 @@ pub unsafe fn set_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate) -> 
 /// FMI contract for fmi2FreeFMUstate.
 pub unsafe fn free_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate) -> fmi2Status {
     let f = Function::FreeFMUstate;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let state = try_mut!(inst, f, state);
         if state.is_null() {
             return fmi2OK;
@@ -606,7 +655,7 @@ pub unsafe fn serialized_fmu_state_size<M: Model>(
     size: *mut usize,
 ) -> fmi2Status {
     let f = Function::SerializedFMUstateSize;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let size = try_mut!(inst, f, size);
         // SAFETY: contract.
         match unsafe { snapshot_mut::<M>(inst, state) } {
@@ -631,7 +680,7 @@ pub unsafe fn serialize_fmu_state<M: Model>(
     size: usize,
 ) -> fmi2Status {
     let f = Function::SerializeFMUstate;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         // SAFETY: contract.
         let Some(s) = (unsafe { snapshot_mut::<M>(inst, state) }) else {
             return inst.refuse(
@@ -663,7 +712,7 @@ pub unsafe fn deserialize_fmu_state<M: Model>(
     state: *mut fmi2FMUstate,
 ) -> fmi2Status {
     let f = Function::DeSerializeFMUstate;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let bytes = try_slice!(inst, f, bytes, size);
         let state = try_mut!(inst, f, state);
         // fmi2Byte is `char`, signed on this platform: reinterpret as bytes.
@@ -700,7 +749,7 @@ macro_rules! unsupported_call {
         pub unsafe fn $name<M: Model>(c: fmi2Component, $($arg: $ty),*) -> fmi2Status {
             $(let _ = $arg;)*
             let f = Function::$function;
-            guarded(instance_or_error!(c), f, |inst| inst.unsupported(f, $what))
+            guarded(instance_or_error!(c, f), f, |inst| inst.unsupported(f, $what))
         }
     };
 }
@@ -732,7 +781,7 @@ pub unsafe fn do_step<M: Model>(
     _no_set_prior: fmi2Boolean,
 ) -> fmi2Status {
     let f = Function::DoStep;
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         inst.trace(f, format_args!("t={t}, h={h}"));
         inst.do_step(t, h)
     })
@@ -750,7 +799,7 @@ unsafe fn status_query<M: Model, T>(
     value: *mut T,
     answer: impl FnOnce(&mut Instance<M>, fmi2StatusKind) -> Result<T, fmi2Status>,
 ) -> fmi2Status {
-    guarded(instance_or_error!(c), f, |inst| {
+    guarded(instance_or_error!(c, f), f, |inst| {
         let value = try_mut!(inst, f, value);
         match answer(inst, kind) {
             Ok(v) => {

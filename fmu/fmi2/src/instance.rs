@@ -159,10 +159,12 @@ pub(crate) struct Snapshot<M> {
     pub model: M,
 }
 
-/// The object behind an `fmi2Component`.
+/// The object behind an `fmi2Component`. `repr(C)` with the magic as the first field: the
+/// pointer check in `api` reads the first 8 bytes behind a component as a `u64` before it makes
+/// any reference, for every model type (checked at compile time).
+#[repr(C)]
 pub struct Instance<M: Model> {
-    /// First field, so a pointer check reads it at offset 0 (`repr(C)` is not needed for that
-    /// check to be meaningful, but keeps it at a fixed place).
+    /// `INSTANCE_MAGIC` while the instance lives, `DEAD_MAGIC` once it is freed.
     pub(crate) magic: u64,
     pub(crate) logger: Logger,
     pub(crate) state: State,
@@ -195,11 +197,21 @@ fn time_tolerance(t: f64) -> f64 {
 }
 
 impl<M: Model> Instance<M> {
+    /// The layout the pointer checks in `api` read before they make a reference: the instance's
+    /// magic at offset 0, a snapshot's magic at 0 and its GUID hash at 8. Evaluated when `new`
+    /// is compiled for a model type, so a layout that breaks them fails the build.
+    const LAYOUT: () = {
+        assert!(std::mem::offset_of!(Instance<M>, magic) == 0);
+        assert!(std::mem::offset_of!(Snapshot<M>, magic) == 0);
+        assert!(std::mem::offset_of!(Snapshot<M>, guid_hash) == 8);
+    };
+
     pub(crate) fn new(
         logger: Logger,
         guid: String,
         resource_dir: Option<PathBuf>,
     ) -> Result<Self, (Logger, String)> {
+        let () = Self::LAYOUT;
         let desc = M::description();
         let ctx = InstantiateContext {
             instance_name: logger.instance_name().to_str().unwrap_or_default(),

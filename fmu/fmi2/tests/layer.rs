@@ -409,8 +409,13 @@ fn state_machine_table_is_enforced() {
 
 /// Calls `f` with harmless, valid arguments.
 unsafe fn call(fmu: &Fmu, f: fmi2_export::state_machine::Function) -> fmi2Status {
+    // SAFETY: forwarded; `fmu.c` is a live instance.
+    unsafe { call_with(fmu.c, f) }
+}
+
+/// Calls `f` on the component `c` with harmless, valid arguments.
+unsafe fn call_with(c: fmi2Component, f: fmi2_export::state_machine::Function) -> fmi2Status {
     use fmi2_export::state_machine::Function as F;
-    let c = fmu.c;
     let vr = [VR_U];
     let mut r = [0.0];
     let mut i = [0];
@@ -493,6 +498,101 @@ fn free_instance_without_terminate_and_null() {
     drop(f); // frees in Instantiated
              // SAFETY: NULL is accepted and ignored.
     unsafe { fmi2FreeInstance(null_mut()) };
+}
+
+/// The first 8 bytes `fmi2FreeInstance` leaves in a freed instance.
+const FREED_MAGIC: u64 = 0xdead_dead_dead_dead;
+/// What the foreign buffers below hold.
+const OTHER_BYTES: u64 = 0x5a5a_5a5a_5a5a_5a5a;
+
+/// Calls every function that takes an instance with `c`, which is none: each returns fmi2Error,
+/// and fmi2FreeInstance does nothing.
+///
+/// # Safety
+/// `c` points to at least 8 readable bytes that are not an instance.
+unsafe fn every_call_refuses(c: fmi2Component, what: &str) {
+    use fmi2_export::state_machine::Function;
+    for f in Function::ALL {
+        if f != Function::FreeInstance {
+            // SAFETY: forwarded; the layer must refuse `c` before it makes a reference.
+            let status = unsafe { call_with(c, f) };
+            assert_eq!(status, fmi2Error, "{} with {what}", f.c_name());
+        }
+    }
+    // SAFETY: as above; a refused pointer is not freed.
+    unsafe { fmi2FreeInstance(c) };
+}
+
+/// A heap buffer holding other bytes, a misaligned pointer into it, and the buffer reading as a
+/// freed instance: every function refuses them before it makes a reference and writes nothing,
+/// and each refusal is one line on stderr naming the function (there is no instance, so no
+/// importer logger to report through; NULL is refused silently). Outside Miri the calls run in
+/// a child process (this same test with `FMI2_LAYER_CHILD` set) whose stderr is checked; under
+/// Miri they run here, free of undefined behaviour:
+/// `cargo +nightly miri test -p fmi2_export --test layer foreign_misaligned`.
+#[test]
+fn foreign_misaligned_and_freed_pointers_are_refused() {
+    const NAME: &str = "foreign_misaligned_and_freed_pointers_are_refused";
+    const CASES: [(&str, &str); 3] = [
+        ("a foreign buffer", "is not an instance of this FMU"),
+        (
+            "a misaligned pointer",
+            "is misaligned, so not an instance of this FMU",
+        ),
+        ("a freed instance", "is a freed instance"),
+    ];
+    if cfg!(miri) || std::env::var_os("FMI2_LAYER_CHILD").is_some() {
+        // Far smaller than an instance: a reference to one here would be out of bounds.
+        let mut buf: Box<[u64; 2]> = Box::new([OTHER_BYTES; 2]);
+        let c: fmi2Component = buf.as_mut_ptr().cast();
+        // SAFETY (all three): `c` and `c + 1` point into the live 16-byte buffer.
+        unsafe { every_call_refuses(c, CASES[0].0) };
+        unsafe { every_call_refuses(c.wrapping_byte_add(1), CASES[1].0) };
+        unsafe {
+            c.cast::<u64>().write(FREED_MAGIC);
+            every_call_refuses(c, CASES[2].0);
+            assert_eq!(fmi2DoStep(null_mut(), 0.0, 0.1, 0), fmi2Error);
+        }
+        assert_eq!(buf[0], FREED_MAGIC);
+        assert!(
+            buf[1..].iter().all(|&w| w == OTHER_BYTES),
+            "nothing written"
+        );
+        return;
+    }
+    let out = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([NAME, "--exact", "--nocapture", "--test-threads=1"])
+        .env("FMI2_LAYER_CHILD", "1")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("Integrator: "))
+        .collect();
+    let mut all: Vec<&str> = fmi2_export::state_machine::Function::ALL
+        .iter()
+        .map(|f| f.c_name())
+        .collect();
+    all.sort();
+    for (case, what) in CASES {
+        let mut named: Vec<&str> = lines
+            .iter()
+            .filter(|l| l.ends_with(what))
+            .map(|l| {
+                let rest = l.strip_prefix("Integrator: ").unwrap();
+                let (f, rest) = rest.split_once(": ").unwrap();
+                assert!(rest.starts_with("refused: fmi2Component 0x"), "{l}");
+                f
+            })
+            .collect();
+        named.sort();
+        named.dedup();
+        assert_eq!(named, all, "{case}: a line from every function:\n{stderr}");
+    }
+    let reported = |l: &&str| CASES.iter().any(|(_, what)| l.ends_with(what));
+    assert!(lines.iter().all(reported), "no other lines:\n{stderr}");
 }
 
 #[test]
