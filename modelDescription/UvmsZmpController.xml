@@ -3,7 +3,7 @@
 <fmiModelDescription
   fmiVersion="2.0"
   modelName="UvmsZmpController"
-  guid="{5ae8b39d-bdb0-4208-8f49-73fd832e3fe9}"
+  guid="{fb055d57-79a3-3edc-0862-10c89f7a98e7}"
   description="ZMP-based redundancy resolution for an underwater vehicle-manipulator system (Kang et al. 2017): joint commands for a 3-joint planar arm on a pitching floater"
   author="uvms-zmp team"
   version="0.1.0"
@@ -300,11 +300,11 @@
     </ScalarVariable>
     <!-- index 55 -->
     <ScalarVariable name="pitch_k_i" valueReference="219" description="Pitch feedback (mode 2): integral gain on the pitch error" causality="parameter" variability="fixed" initial="exact">
-      <Real unit="m/(rad.s)" start="0.1"/>
+      <Real unit="m/(rad.s)" start="0.2"/>
     </ScalarVariable>
     <!-- index 56 -->
-    <ScalarVariable name="pitch_k_d" valueReference="220" description="Pitch feedback (mode 2): damping gain on the measured pitch rate" causality="parameter" variability="fixed" initial="exact">
-      <Real unit="m.s/rad" start="0.05"/>
+    <ScalarVariable name="pitch_k_d" valueReference="220" description="Pitch feedback (mode 2): damping gain on the pitch rate (pitch_rate_est); default 0" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="m.s/rad" start="0"/>
     </ScalarVariable>
     <!-- index 57 -->
     <ScalarVariable name="pitch_delta_min" valueReference="221" description="Pitch feedback (mode 2): lower bound of the ZMP target" causality="parameter" variability="fixed" initial="exact">
@@ -461,6 +461,10 @@
     <!-- index 95 -->
     <ScalarVariable name="pitch_est_rate_cutoff" valueReference="259" description="Pitch estimator: cut-off frequency of the low-pass on the bias-corrected pitch rate" causality="parameter" variability="fixed" initial="exact">
       <Real unit="rad/s" start="20"/>
+    </ScalarVariable>
+    <!-- index 96 -->
+    <ScalarVariable name="pitch_limit_weight_scale" valueReference="260" description="Pitch feedback (mode 2): the joint-limit term of eq. (15) has the weights w_limit_i times this (default 0: off, the position limits still hold; on, the arm creeps along the free null-space direction while the pitch is held)" causality="parameter" variability="fixed" initial="exact">
+      <Real unit="1" start="0"/>
     </ScalarVariable>
   </ModelVariables>
   <ModelStructure>

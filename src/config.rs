@@ -386,12 +386,20 @@ pub struct PitchControlConfig {
     pub k_p: f64,
     /// Integral gain on the pitch error \[m/(rad s)\].
     pub k_i: f64,
-    /// Damping gain on the measured pitch rate \[m s/rad\].
+    /// Damping gain on the pitch rate \[m s/rad\]. Default 0: the floater's own pitch mode is
+    /// damped (ζ 0.72), and the term only fed back the arm's reaction and the IMU's noise
+    /// (`docs/closed-loop.md`).
     pub k_d: f64,
     /// Lower bound of the ZMP target \[m\].
     pub delta_min: f64,
     /// Upper bound of the ZMP target \[m\].
     pub delta_max: f64,
+    /// The joint-limit term of eq. (15) in this mode: its weights are `controller.w_limit`
+    /// times this \[1\]. Default 0. The depth task leaves a two-dimensional null space, and
+    /// along the direction that does not move x_zmp the quadratic term (14) pulls the joints
+    /// towards mid-range with a time constant of about 7 s, so the arm keeps creeping while the
+    /// pitch is held. The position limits still hold (the rate bounds brake for them).
+    pub limit_weight_scale: f64,
 }
 
 impl Default for PitchControlConfig {
@@ -400,10 +408,11 @@ impl Default for PitchControlConfig {
             delta_x0: None,
             k_ff: 0.29,
             k_p: 0.2,
-            k_i: 0.1,
-            k_d: 0.05,
+            k_i: 0.2,
+            k_d: 0.0,
             delta_min: -0.2,
             delta_max: 0.2,
+            limit_weight_scale: 0.0,
         }
     }
 }
@@ -722,6 +731,7 @@ impl Config {
         non_negative("pitch_control.k_p", p.k_p)?;
         non_negative("pitch_control.k_i", p.k_i)?;
         non_negative("pitch_control.k_d", p.k_d)?;
+        non_negative("pitch_control.limit_weight_scale", p.limit_weight_scale)?;
         finite("pitch_control.delta_min", p.delta_min)?;
         finite("pitch_control.delta_max", p.delta_max)?;
         if p.delta_min >= p.delta_max {

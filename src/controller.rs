@@ -551,7 +551,11 @@ impl<const N: usize> Controller<N> {
         let c = &config.controller;
         let q_min: [f64; N] = core::array::from_fn(|i| config.links[i].q_min);
         let q_max: [f64; N] = core::array::from_fn(|i| config.links[i].q_max);
-        let w_limit: [f64; N] = core::array::from_fn(|i| c.w_limit[i]);
+        let limit_scale = match c.mode {
+            Mode::PitchControl => config.pitch_control.limit_weight_scale,
+            _ => 1.0,
+        };
+        let w_limit: [f64; N] = core::array::from_fn(|i| c.w_limit[i] * limit_scale);
         let qdd_max = SVector::from_fn(|i, _| config.links[i].qdd_max);
         let t = &config.trajectory;
         let total_mass = config.floater.mass + chain.arm_mass();

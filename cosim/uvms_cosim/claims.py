@@ -23,6 +23,7 @@ V2_TARGET = math.radians(-20.0)
 V2_BAND = math.radians(1.0)
 V2_RETURN = 48.0        # [s]
 V2_COMMAND = 2.0        # [s] the pitch command starts (traj_start_time)
+V2_HOLD = (20.0, 48.0)  # [s] the pitch is held: from the paper's "stable at 20 sec" to the return
 
 
 def index_at(t: Sequence[float], time: float) -> int:
@@ -140,6 +141,7 @@ class PitchExperiment:
     depth_error_measured_max: float
     ee_x_error_max: float          # true EE x off the controller's ee_x_des (earth frame)
     x_zmp_error_max: float         # true x_zmp off the controller's zmp_target after 1 s
+    hold_joint_rate_max: float     # largest true joint rate while the pitch is held (V2_HOLD)
     status_share: Dict[str, float]
 
     def as_dict(self) -> dict:
@@ -167,6 +169,8 @@ def pitch_experiment(c: Dict[str, List[float]], depth: float) -> PitchExperiment
     z = [a - b for a, b in zip(c["plant.ee_z_earth"], c["plant.heave_z"])]
     x = [a - b for a, b in zip(c["plant.ee_x_earth"], c["plant.surge_x"])]
     k1 = index_at(t, 1.0)
+    h0, h1 = index_at(t, V2_HOLD[0]), index_at(t, V2_HOLD[1])
+    hold_rate = max(abs(v) for i in (1, 2, 3) for v in c[f"plant.qd_{i}"][h0:h1])
     return PitchExperiment(
         reached_at=reached,
         settled_at=_settled(t, pitch, V2_TARGET, V2_BAND, 0.0, V2_RETURN),
@@ -179,5 +183,6 @@ def pitch_experiment(c: Dict[str, List[float]], depth: float) -> PitchExperiment
         ee_x_error_max=max(abs(a - b) for a, b in zip(x, c["controller.ee_x_des"])),
         x_zmp_error_max=max(abs(a - b) for a, b in
                             zip(c["plant.x_zmp_true"][k1:], c["controller.zmp_target"][k1:])),
+        hold_joint_rate_max=hold_rate,
         status_share=status_share(c),
     )

@@ -175,6 +175,33 @@ def evaluate(fig: Dict[str, dict]) -> List[dict]:
                   f"up to {_mm(f['depth_error_max'])} off (as the controller measures it: "
                   f"{_mm(f['depth_error_measured_max'])})",
                   f["depth_error_max"] <= 5e-3)
+            if method == "pitch_feedback":
+                claim(f"v2_{tag}_{method}_still",
+                      f"{who}: the arm is still while the pitch is held, true joint rates below "
+                      f"1 mrad/s from {claims.V2_HOLD[0]:g} s to {claims.V2_HOLD[1]:g} s (this "
+                      "project's bound: no limit cycle)",
+                      f"largest {f['hold_joint_rate_max'] * 1e3:.3f} mrad/s",
+                      f["hold_joint_rate_max"] < 1e-3)
+    # What the servo lead and the pitch estimator are for (this project's bounds, the
+    # realistic plant only): the servo lag compensated, the status bit meaningful.
+    pi, rr = iv("PI", True), iv("RR", True)
+    v2 = fig[Case("pitch_experiment", "RR", sc.Plant(realistic=True)).name]
+    claim("iv_realistic_lag",
+          "the servo lead: Section IV's true EE error at most 1.5 mm on the realistic plant",
+          f"RR {_mm(rr['ee_error_max'])}, PI {_mm(pi['ee_error_max'])}",
+          max(rr["ee_error_max"], pi["ee_error_max"]) <= 1.5e-3)
+    claim("v2_realistic_lag",
+          "the servo lead: V.2 RR's true EE x and depth errors at most 2 mm on the realistic plant",
+          f"x {_mm(v2['ee_x_error_max'])}, depth {_mm(v2['depth_error_max'])}",
+          max(v2["ee_x_error_max"], v2["depth_error_max"]) <= 2e-3)
+    s4 = "speed_or_acceleration_limit"
+    iv_share = rr["status_share_from_1s"][s4]
+    v2_share = v2["status_share"][s4]
+    claim("iv_realistic_status_rr",
+          "the pitch estimator: RR's status value 4 (a speed or acceleration bound shaped the "
+          "motion) in at most 5 % of the steps after the approach on the realistic plant",
+          f"Section IV after 1 s {100 * iv_share:.2f} %, V.2 {100 * v2_share:.2f} %",
+          iv_share <= 0.05 and v2_share <= 0.05)
     return out
 
 

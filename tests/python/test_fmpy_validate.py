@@ -41,7 +41,7 @@ ADDED = {"delta_x_ref": 8, "x_zmp_meas": 115, "trajectory_frame": 2, "traj_retur
          "delta_x_end": 253, "zmp_schedule": 5, "pitch_estimator": 6, "servo_lead_1": 254,
          "servo_lead_2": 255, "servo_lead_3": 256, "pitch_est_crossover": 257,
          "pitch_est_bias_gain": 258, "pitch_est_rate_cutoff": 259, "pitch_est": 116,
-         "pitch_rate_est": 117}
+         "pitch_rate_est": 117, "pitch_limit_weight_scale": 260}
 
 
 def test_reference_fmu_validates(reference_fmu):

@@ -53,6 +53,8 @@ def test_every_claim_is_checked(report):
             assert f"iv_{tag}_{part}" in ids
         for m in ("RR", "pitch_feedback"):
             assert {f"v2_{tag}_{m}_pitch", f"v2_{tag}_{m}_depth"} <= ids
+        assert f"v2_{tag}_pitch_feedback_still" in ids
+    assert {"iv_realistic_lag", "v2_realistic_lag", "iv_realistic_status_rr"} <= ids
 
 
 def test_the_claims_can_fail(report):
@@ -66,9 +68,17 @@ def test_the_claims_can_fail(report):
     v2 = fig[paper.Case("pitch_experiment", "RR", sc.Plant()).name]
     v2["settled_at"] = 15.5
     v2["depth_error_max"] = 5.5e-3
+    pf = fig[paper.Case("pitch_experiment", "pitch_feedback", sc.Plant()).name]
+    pf["hold_joint_rate_max"] = 1.2e-3
+    real = fig[paper.Case("section_iv", "RR", sc.Plant(realistic=True)).name]
+    real["ee_error_max"] = 1.6e-3
+    real["status_share_from_1s"]["speed_or_acceleration_limit"] = 0.06
+    v2r = fig[paper.Case("pitch_experiment", "RR", sc.Plant(realistic=True)).name]
+    v2r["ee_x_error_max"] = 2.1e-3
     failed = {c["id"] for c in paper.evaluate(fig) if not c["holds"]}
     assert failed == {"iv_ideal_tracking", "iv_ideal_zmp_rr", "iv_ideal_pitch",
-                      "v2_ideal_RR_pitch", "v2_ideal_RR_depth"}
+                      "v2_ideal_RR_pitch", "v2_ideal_RR_depth", "v2_ideal_pitch_feedback_still",
+                      "iv_realistic_lag", "v2_realistic_lag", "iv_realistic_status_rr"}
 
 
 def test_pi_is_what_the_rr_claims_are_judged_against(report):
@@ -90,10 +100,9 @@ def test_robustness_what_holds_and_what_does_not(report):
         # the task is the servo's: tracking holds off the model
         assert r["iv_tracking_max_mm"] <= 1.0, r
         # pitch feedback closes the loop on the pitch: it reaches and holds -20 deg, settled
-        # before the paper's "stable at 20 s" (not always by this project's 15 s: with the
-        # buoyancy 30 % low it takes 15.04 s, reported as not holding)
+        # by this project's 15 s in every case (8.7 s to 11.6 s)
         assert r["v2_pitch_feedback_settled_s"] is not None, r
-        assert r["v2_pitch_feedback_settled_s"] <= 20.0, r
+        assert r["v2_pitch_feedback_settled_s"] <= 15.0, r
         assert abs(r["v2_pitch_feedback_pitch_at_48s_deg"] + 20.0) < 1.0, r
         # once the command runs, the depth is held within the paper's 5 mm
         assert r["v2_RR_depth_max_from_command_mm"] <= 5.0, r

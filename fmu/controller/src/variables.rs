@@ -281,7 +281,7 @@ pub const PARAMS: &[Param] = &[
         "pitch_k_d",
         "m.s/rad",
         "pitch_control.k_d",
-        "Pitch feedback (mode 2): damping gain on the measured pitch rate",
+        "Pitch feedback (mode 2): damping gain on the pitch rate (pitch_rate_est); default 0",
         |c| c.pitch_control.k_d
     ),
     param!(
@@ -568,6 +568,13 @@ pub const PARAMS: &[Param] = &[
         "pitch_estimator.rate_cutoff",
         "Pitch estimator: cut-off frequency of the low-pass on the bias-corrected pitch rate",
         |c| c.pitch_estimator.rate_cutoff
+    ),
+    param!(
+        "pitch_limit_weight_scale",
+        "1",
+        "pitch_control.limit_weight_scale",
+        "Pitch feedback (mode 2): the joint-limit term of eq. (15) has the weights w_limit_i times this (default 0: off, the position limits still hold; on, the arm creeps along the free null-space direction while the pitch is held)",
+        |c| c.pitch_control.limit_weight_scale
     ),
 ];
 
