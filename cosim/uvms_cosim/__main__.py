@@ -118,7 +118,8 @@ def main(argv=None) -> int:
         params = hil_run.section_iv_plant_params(args.controller, args.plant)
         log = work / "twin_section_iv_rr.csv"
         # the runner at the twin's rate: hil/config/twin.toml is at 200 Hz
-        cfg = hil_run.twin_config(work / "twin.toml", args.rate, str(fmus.parent), 6.0)
+        cfg = hil_run.twin_config(work / "twin.toml", args.rate, str(fmus.parent), 6.0,
+                                  lead=hil_run.servo_lead(args.plant, params, args.rate))
         with hil_run.Twin(args.plant, work, args.rate, params) as twin:
             p = subprocess.run([args.hil, "run", "--config", str(cfg),
                                 "--fmu", args.controller, "--ports-file", str(twin.ports),

@@ -30,11 +30,23 @@ from . import master, paper, scenarios as sc
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def section_iv_plant_params(controller_fmu: str, plant_fmu: str) -> Dict[str, float]:
+def section_iv_plant_params(controller_fmu: str, plant_fmu: str,
+                            realistic: bool = False) -> Dict[str, float]:
     """The Section IV RR system's plant parameters as the co-simulation sets them (the ideal
-    plant, the Section IV trim, the controller's start joints): what the twin's plant takes."""
+    plant or the realistic one, the Section IV trim, the controller's start joints): what the
+    twin's plant takes."""
     cdef, pdef = paper.start_values(controller_fmu), paper.start_values(plant_fmu)
-    return sc.section_iv("RR", sc.Plant(), cdef, pdef).plant
+    return sc.section_iv("RR", sc.Plant(realistic=realistic), cdef, pdef).plant
+
+
+def servo_lead(plant_fmu: str, params: Dict[str, float], rate_hz: float) -> float:
+    """The servo lead for the twin's servos at `rate_hz` [s]: their ramp lag 2 zeta / omega
+    (joint 1's, from `params` over the plant FMU's defaults) and one loop period, since the twin
+    applies a goal one cycle after it is written (--command-delay 1)."""
+    pdef = paper.start_values(plant_fmu)
+    zeta = params.get("servo_damping_ratio_1", pdef["servo_damping_ratio_1"])
+    omega = params.get("servo_natural_frequency_1", pdef["servo_natural_frequency_1"])
+    return 2.0 * zeta / omega + 1.0 / rate_hz
 
 
 # Above this rate the twin's bus runs at 4 Mbaud, and the runner's configuration says so.
@@ -155,7 +167,8 @@ def _retarget(value, target_dir: str):
 
 
 def twin_config(path, rate_hz: float, target_dir: str, duration: Optional[float] = None,
-                source=None, edit: Optional[Callable[[dict], None]] = None) -> Path:
+                source=None, edit: Optional[Callable[[dict], None]] = None,
+                lead: Optional[float] = None) -> Path:
     """hil/config/twin.toml (or `source`) at `rate_hz`, written to `path`: the IMU streaming at
     the same rate, tolerant of a loaded machine (the twin is Python on a shared 2-core box: a
     reply can come late: 40 missed replies in a row, a 200 ms old IMU sample), its target paths
@@ -163,7 +176,8 @@ def twin_config(path, rate_hz: float, target_dir: str, duration: Optional[float]
     period and the bus budget must carry the rate: 4 Mbaud, and no host turnaround on a
     pseudo-terminal (its fake latency timer of 1 ms is an FTDI adapter's best setting; a real rig
     at 1 kHz needs a native UART or a low-latency adapter, and the runner refuses the rate
-    otherwise). `edit`, if given, changes the parsed configuration last. A source without a
+    otherwise). `lead`, if given, is every joint's `servo_lead_i` (the source's are for its
+    own twin servos at 200 Hz). `edit`, if given, changes the parsed configuration last. A source without a
     table or key set here raises ValueError. Used by `python -m uvms_cosim twin-run`,
     tests/python/test_hil_*.py, scripts/bench_hil.sh and scripts/bench_hil_compare.py."""
     source = Path(source) if source else ROOT / "hil" / "config" / "twin.toml"
@@ -186,6 +200,12 @@ def twin_config(path, rate_hz: float, target_dir: str, duration: Optional[float]
         _set(servos, "servos", "timeout_ms", round(0.8e3 / rate_hz, 2), source)
         _set(servos, "servos", "baud", 4000000, source)
         _set(servos, "servos", "turnaround_us", 0, source, new=True)
+    if lead is not None:
+        params = _table(cfg, "controller", source).get("parameters")
+        if not isinstance(params, dict):
+            raise ValueError(f"{source}: no [controller.parameters] table")
+        for i in (1, 2, 3):
+            _set(params, "controller.parameters", f"servo_lead_{i}", float(lead), source)
     if edit is not None:
         edit(cfg)
     path = Path(path)
@@ -203,12 +223,14 @@ def read_log(path) -> Dict[str, List[float]]:
 
 
 def reference(controller_fmu: str, plant_fmu: str, h: float, plant_params: Dict[str, float],
-              t_end: float) -> master.Result:
+              t_end: float, controller_params: Optional[Dict[str, float]] = None
+              ) -> master.Result:
     """The co-simulation of Section IV RR at the step `h`, the plant FMU's parameters as given
-    (over the ideal plant's)."""
+    (over the ideal plant's), and the controller's."""
     cdef, pdef = paper.start_values(controller_fmu), paper.start_values(plant_fmu)
     system = sc.section_iv("RR", sc.Plant(), cdef, pdef, t_end=t_end, h=h)
     system.plant.update(plant_params)
+    system.controller.update(controller_params or {})
     return master.run(controller_fmu, plant_fmu, system)
 
 

@@ -33,9 +33,12 @@ plant_params = hil_run.section_iv_plant_params
 Twin = hil_run.Twin
 
 
-def config(workdir, rate_hz, edit=None):
+def config(workdir, rate_hz, edit=None, plant_fmu=None, params=None):
+    """The runner's configuration for the twin at `rate_hz`; with `plant_fmu` and `params`
+    (the twin plant's), the servo lead of those servos at that rate."""
+    lead = hil_run.servo_lead(plant_fmu, params, rate_hz) if plant_fmu else None
     return hil_run.twin_config(workdir / "twin.toml", rate_hz, str(cargo_target_dir()),
-                               edit=edit)
+                               edit=edit, lead=lead)
 
 
 def shipped_limits(cfg):
@@ -57,17 +60,20 @@ def test_the_papers_rr_run_against_the_twin(hil_bin, controller_fmu, plant_fmu, 
     params = plant_params(controller_fmu, plant_fmu)
     twin = Twin(plant_fmu, tmp_path, rate_hz, params)
     try:
-        p = run(hil_bin, config(tmp_path, rate_hz), twin, controller_fmu, tmp_path / "log.csv",
-                6.0)
+        p = run(hil_bin, config(tmp_path, rate_hz, plant_fmu=plant_fmu, params=params), twin,
+                controller_fmu, tmp_path / "log.csv", 6.0)
     finally:
         twin.close()
     print(p.stdout)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "ending: finished" in p.stdout, p.stdout
     # the summary's split of a cycle: the device system calls counted (about five a cycle: the
-    # Sync Read out, its wait and its reply, the IMU, the Sync Write), the runner's own time
+    # Sync Read out, its wait and its reply, the IMU, the Sync Write; a reply that comes in
+    # pieces adds a wait and a read per piece, and the twin, Python on a shared machine, writes
+    # one in pieces when it is descheduled: up to about ten a cycle seen under a parallel
+    # build), the runner's own time
     calls = float(re.search(r"device system calls per cycle: ([\d.]+) calls", p.stdout)[1])
-    assert 4.0 <= calls <= 8.0, p.stdout
+    assert 4.0 <= calls <= 12.0, p.stdout
     assert "of it without the controller FMU's step (the runner's code alone)" in p.stdout
     log = hil_run.read_log(tmp_path / "log.csv")
     ref = hil_run.reference(controller_fmu, plant_fmu, 1.0 / rate_hz, params, 6.0)
@@ -118,3 +124,28 @@ def test_a_fault_ends_as_documented(hil_bin, controller_fmu, plant_fmu, tmp_path
     else:
         assert log["bus_missed"][-1] > 0, "the switch dropped nothing"
         assert len(log["t"]) >= 390
+
+
+def test_the_shipped_servo_lead_holds_on_the_twins_dynamixel_like_servos(
+        hil_bin, controller_fmu, plant_fmu, tmp_path):
+    """hil/config/twin.toml as shipped (its servo lead for the twin's default servos at 200 Hz)
+    against the realistic plant (Dynamixel-like servos, 4096-tick encoders, IMU noise): the
+    controller's EE error stays within 1.5 mm, Section IV's bound in co-simulation. Without
+    the lead, the same run lags by more (the check can fail)."""
+    params = plant_params(controller_fmu, plant_fmu, realistic=True)
+    worst = {}
+    for name, lead in (("shipped", None), ("none", 0.0)):
+        work = tmp_path / name
+        work.mkdir()
+        twin = Twin(plant_fmu, work, 200, params)
+        try:
+            cfg = hil_run.twin_config(work / "twin.toml", 200, str(cargo_target_dir()),
+                                      lead=lead)
+            p = run(hil_bin, cfg, twin, controller_fmu, work / "log.csv", 6.0)
+        finally:
+            twin.close()
+        assert p.returncode == 0, p.stdout + p.stderr
+        worst[name] = max(hil_run.read_log(work / "log.csv")["ee_error"])
+    print(worst)
+    assert worst["shipped"] <= 1.5e-3, worst
+    assert worst["none"] > 1.5e-3, worst
