@@ -3,7 +3,7 @@
 <fmiModelDescription
   fmiVersion="2.0"
   modelName="UvmsFloaterPlant"
-  guid="{868189df-2041-d3d8-df12-c7d5dd81e077}"
+  guid="{a6a7477e-edb0-3ab9-0e04-5c393ecb8792}"
   description="Plant of the Kang et al. (2017) testbed: a floater that surges, heaves and pitches, carrying a 3-link arm driven by position-controlled servos, with hydrostatics, added mass, damping, an IMU and an optional thruster pitch-hold loop"
   author="uvms-zmp team"
   version="0.1.0"
@@ -497,27 +497,27 @@
       <Real unit="kg.m2" start="0"/>
     </ScalarVariable>
     <!-- index 103 -->
-    <ScalarVariable name="link_drag_linear_1" valueReference="272" description="Linear drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0) (joint 1)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="link_drag_linear_1" valueReference="272" description="Linear drag on the link&apos;s transverse velocity, spread evenly along it (default 0; a translating link gets this times its speed) (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s/m" start="0"/>
     </ScalarVariable>
     <!-- index 104 -->
-    <ScalarVariable name="link_drag_linear_2" valueReference="273" description="Linear drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0) (joint 2)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="link_drag_linear_2" valueReference="273" description="Linear drag on the link&apos;s transverse velocity, spread evenly along it (default 0; a translating link gets this times its speed) (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s/m" start="0"/>
     </ScalarVariable>
     <!-- index 105 -->
-    <ScalarVariable name="link_drag_linear_3" valueReference="274" description="Linear drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0) (joint 3)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="link_drag_linear_3" valueReference="274" description="Linear drag on the link&apos;s transverse velocity, spread evenly along it (default 0; a translating link gets this times its speed) (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s/m" start="0"/>
     </ScalarVariable>
     <!-- index 106 -->
-    <ScalarVariable name="link_drag_quadratic_1" valueReference="275" description="Quadratic drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder). For a link swinging about its joint the drag integrated along it would be 4/3 of this force and twice its moment about the joint (docs/plant.md) (joint 1)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="link_drag_quadratic_1" valueReference="275" description="Quadratic drag on the link&apos;s transverse velocity, spread evenly along it and integrated (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder; docs/plant.md) (joint 1)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s2/m2" start="0"/>
     </ScalarVariable>
     <!-- index 107 -->
-    <ScalarVariable name="link_drag_quadratic_2" valueReference="276" description="Quadratic drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder). For a link swinging about its joint the drag integrated along it would be 4/3 of this force and twice its moment about the joint (docs/plant.md) (joint 2)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="link_drag_quadratic_2" valueReference="276" description="Quadratic drag on the link&apos;s transverse velocity, spread evenly along it and integrated (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder; docs/plant.md) (joint 2)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s2/m2" start="0"/>
     </ScalarVariable>
     <!-- index 108 -->
-    <ScalarVariable name="link_drag_quadratic_3" valueReference="277" description="Quadratic drag on the transverse velocity of the link&apos;s centre of mass, lumped there (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder). For a link swinging about its joint the drag integrated along it would be 4/3 of this force and twice its moment about the joint (docs/plant.md) (joint 3)" causality="parameter" variability="fixed" initial="exact">
+    <ScalarVariable name="link_drag_quadratic_3" valueReference="277" description="Quadratic drag on the link&apos;s transverse velocity, spread evenly along it and integrated (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder; docs/plant.md) (joint 3)" causality="parameter" variability="fixed" initial="exact">
       <Real unit="N.s2/m2" start="0"/>
     </ScalarVariable>
     <!-- index 109 -->

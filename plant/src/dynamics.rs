@@ -481,6 +481,38 @@ fn add_link_moment<const LINKS: usize, const FULL: bool>(q: &mut Vec6, m: f64) {
     }
 }
 
+/// The drag across a link of `length`, spread evenly along it (eq. (P11)): per unit length
+/// `-(c/l + c_q/l |v_n(s)|) v_n(s)` with the transverse velocity `v_n(s) = v0 + omega s` at the
+/// distance `s` from the joint. So a link that translates gets `-(c + c_q |v|) v`, the lumped
+/// value; one that swings about its joint gets `c_q omega^2 l^2 / 3` (4/3 of the load lumped at
+/// the middle) with the moment `c_q omega^2 l^3 / 4` about the joint (twice the lumped one).
+/// Returns the resultant along the link's normal and its moment about the joint,
+/// `(int f ds, int s f ds)`. Exact: the integrand is a polynomial of degree 3 on each side of
+/// the point where `v_n` changes sign, and two-point Gauss-Legendre is exact for that.
+#[inline]
+pub fn link_drag(linear: f64, quadratic: f64, length: f64, v0: f64, omega: f64) -> (f64, f64) {
+    let (cl, cq) = (linear / length, quadratic / length);
+    let root = -v0 / omega; // NaN or infinite for omega = 0: no split
+    let split = root > 0.0 && root < length;
+    let pieces = if split {
+        [(0.0, root), (root, length)]
+    } else {
+        [(0.0, length), (length, length)]
+    };
+    let g = 0.5 / 3f64.sqrt();
+    let (mut total, mut moment) = (0.0, 0.0);
+    for (a, b) in pieces {
+        let (mid, h) = (0.5 * (a + b), b - a);
+        for s in [mid - g * h, mid + g * h] {
+            let v = v0 + omega * s;
+            let f = -(cl + cq * v.abs()) * v * (0.5 * h);
+            total += f;
+            moment += f * s;
+        }
+    }
+    (total, moment)
+}
+
 /// `x |x|`-type damping: `-(d_l + d_q |v|) v`.
 #[inline]
 fn damping(linear: f64, quadratic: f64, v: f64) -> f64 {
@@ -618,10 +650,30 @@ fn evaluate_rows<const FULL: bool>(model: &Model, pos: &Vec6, vel: &Vec6, d: &mu
             // Weight at the centre of mass, buoyancy at the centre of buoyancy (P10).
             add_vertical_force::<{ I + 1 }, FULL>(force, joints, &kin.com[I], link.mass * g);
             add_vertical_force::<{ I + 1 }, FULL>(force, joints, &kin.cob[I], -rg * link.volume);
-            // Drag across the link at its centre of mass, and against its rotation (P11).
+            // Drag across the link, integrated along it, and against its rotation (P11). The
+            // distributed load is applied as the two forces at the link's ends that have its
+            // resultant and its moment about the joint.
             if link.drag_linear != 0.0 || link.drag_quadratic != 0.0 {
-                let f = n * damping(link.drag_linear, link.drag_quadratic, v_com.dot(&n));
-                add_point_force::<{ I + 1 }, FULL>(force, joints, &kin.com[I], &f);
+                let (total, moment) = link_drag(
+                    link.drag_linear,
+                    link.drag_quadratic,
+                    link.length,
+                    v_joint.dot(&n),
+                    psi_d,
+                );
+                let end = if I + 1 < N_JOINTS {
+                    kin.joints[(I + 1) % N_JOINTS]
+                } else {
+                    kin.ee
+                };
+                let at_end = moment / link.length;
+                add_point_force::<{ I + 1 }, FULL>(force, joints, &end, &(n * at_end));
+                add_point_force::<{ I + 1 }, FULL>(
+                    force,
+                    joints,
+                    &kin.joints[I],
+                    &(n * (total - at_end)),
+                );
             }
             if link.drag_rotational != 0.0 {
                 add_link_moment::<{ I + 1 }, FULL>(force, -link.drag_rotational * psi_d);
@@ -811,6 +863,50 @@ pub fn quasi_static_zmp(model: &Model, q: &[f64; N_JOINTS], pitch: f64) -> f64 {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    /// The integral by a fine midpoint rule, for comparison.
+    fn drag_by_midpoints(c: f64, cq: f64, l: f64, v0: f64, w: f64) -> (f64, f64) {
+        let n = 200_000;
+        let ds = l / n as f64;
+        (0..n).fold((0.0, 0.0), |(f, m), k| {
+            let s = (k as f64 + 0.5) * ds;
+            let v = v0 + w * s;
+            let df = -(c / l + cq / l * v.abs()) * v * ds;
+            (f + df, m + df * s)
+        })
+    }
+
+    #[test]
+    fn link_drag_is_the_lumped_drag_for_a_translating_link() {
+        let (c, cq, l, v) = (1.5, 12.0, 0.3, -0.4);
+        let (f, m) = link_drag(c, cq, l, v, 0.0);
+        let lumped = -(c + cq * v.abs()) * v;
+        assert_relative_eq!(f, lumped, max_relative = 1e-14);
+        assert_relative_eq!(m, lumped * l / 2.0, max_relative = 1e-14);
+    }
+
+    #[test]
+    fn a_swinging_link_gets_four_thirds_the_force_and_twice_the_moment() {
+        let (cq, l, w) = (12.0, 0.3, 2.0);
+        let (f, m) = link_drag(0.0, cq, l, 0.0, w);
+        let lumped = -cq * (w * l / 2.0).powi(2);
+        assert_relative_eq!(f / lumped, 4.0 / 3.0, max_relative = 1e-12);
+        assert_relative_eq!(m / (lumped * l / 2.0), 2.0, max_relative = 1e-12);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn link_drag_is_the_integral_along_the_link(
+            c in 0.0f64..5.0, cq in 0.0f64..20.0, l in 0.05f64..0.5,
+            v0 in -1.0f64..1.0, w in -5.0f64..5.0,
+        ) {
+            let (f, m) = link_drag(c, cq, l, v0, w);
+            let (fr, mr) = drag_by_midpoints(c, cq, l, v0, w);
+            let scale = (c + cq * (v0.abs() + w.abs() * l)) * (v0.abs() + w.abs() * l) + 1e-12;
+            proptest::prop_assert!((f - fr).abs() <= 1e-8 * scale, "{} {}", f, fr);
+            proptest::prop_assert!((m - mr).abs() <= 1e-8 * scale * l, "{} {}", m, mr);
+        }
+    }
 
     #[test]
     fn zero_angles_hang_straight_down() {

@@ -167,9 +167,11 @@ pub struct LinkParams {
     pub added_mass_axial: f64,
     /// Added inertia about the centre of mass \[kg m^2\]. Default 0.
     pub added_inertia: f64,
-    /// Linear drag on the transverse velocity of the centre of mass \[N s/m\]. Default 0.
+    /// Linear drag on the transverse velocity, spread evenly along the link \[N s/m\]: a
+    /// translating link gets this times its speed. Default 0.
     pub drag_linear: f64,
-    /// Quadratic drag on the transverse velocity of the centre of mass \[N s^2/m^2\]. Default 0
+    /// Quadratic drag on the transverse velocity, spread evenly along the link and integrated
+    /// (`dynamics::link_drag`) \[N s^2/m^2\]. Default 0
     /// (`0.5 rho C_d d l`: about 12 for a 70 mm x 0.3 m cylinder).
     pub drag_quadratic: f64,
     /// Linear drag on the link's absolute angular velocity \[N m s/rad\]. Default 0.

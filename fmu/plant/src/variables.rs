@@ -211,7 +211,7 @@ const LINK_DRAG_LINEAR: [Param; 3] = per_joint!(
     "N.s/m",
     "links",
     drag_linear,
-    "Linear drag on the transverse velocity of the link's centre of mass, lumped there (default 0)",
+    "Linear drag on the link's transverse velocity, spread evenly along it (default 0; a translating link gets this times its speed)",
     |p| p.plant.links
 );
 const LINK_DRAG_QUADRATIC: [Param; 3] = per_joint!(
@@ -219,7 +219,7 @@ const LINK_DRAG_QUADRATIC: [Param; 3] = per_joint!(
     "N.s2/m2",
     "links",
     drag_quadratic,
-    "Quadratic drag on the transverse velocity of the link's centre of mass, lumped there (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder). For a link swinging about its joint the drag integrated along it would be 4/3 of this force and twice its moment about the joint (docs/plant.md)",
+    "Quadratic drag on the link's transverse velocity, spread evenly along it and integrated (default 0; 0.5 rho C_d d l, about 12 for a 70 mm x 0.3 m cylinder; docs/plant.md)",
     |p| p.plant.links
 );
 const LINK_DRAG_ROTATIONAL: [Param; 3] = per_joint!(
