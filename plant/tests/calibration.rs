@@ -150,3 +150,73 @@ fn the_fit_scales_with_the_links_weight_in_water() {
     assert!((k_of(1.0 - p.water_density / 1200.0) - 5.36).abs() < 0.01);
     assert!((k_of(1.0) - 32.14).abs() < 0.01, "{}", k_of(1.0));
 }
+
+/// The pitch mode of `docs/plant.md` ("Dynamics it gives"), from the eigenvalues of the floater's
+/// equations linearised at the V.2 start with the arm held: with surge free, as the plant has
+/// it, 4.00 rad/s and a damping ratio of 0.72; with surge locked 3.53 rad/s and 0.62; heave at
+/// 7.7 rad/s. The degrees of freedom not in a set are held: their rows and columns drop out
+/// of the mass matrix.
+#[test]
+fn the_pitch_mode_with_surge_locked_and_free() {
+    use nalgebra::DMatrix;
+    use uvms_plant::dynamics::{evaluate, Vec6};
+    let p = PlantParams::default();
+    let model = Model::new(&p);
+    let eq = Plant::equilibrium(&p, common::v2_start(&p)).unwrap();
+    // Q - c, the generalized forces less the velocity products.
+    let load = |pos: &Vec6, vel: &Vec6| {
+        let d = evaluate(&model, pos, vel);
+        d.force - d.bias
+    };
+    let modes = |dofs: &[usize]| {
+        let n = dofs.len();
+        let d0 = evaluate(&model, &eq.position, &eq.velocity);
+        let m = DMatrix::<f64>::from_fn(n, n, |i, j| d0.mass[(dofs[i], dofs[j])]);
+        let m_inv = m.try_inverse().unwrap();
+        let eps = 1e-7;
+        let mut k = DMatrix::<f64>::zeros(n, 2 * n);
+        for (j, &dj) in dofs.iter().enumerate() {
+            for (col, is_vel) in [(j, false), (n + j, true)] {
+                let (mut pp, mut pm, mut vp, mut vm) =
+                    (eq.position, eq.position, eq.velocity, eq.velocity);
+                if is_vel {
+                    vp[dj] += eps;
+                    vm[dj] -= eps;
+                } else {
+                    pp[dj] += eps;
+                    pm[dj] -= eps;
+                }
+                let d = (load(&pp, &vp) - load(&pm, &vm)) / (2.0 * eps);
+                for (i, &di) in dofs.iter().enumerate() {
+                    k[(i, col)] = d[di];
+                }
+            }
+        }
+        let lower = m_inv * k;
+        let mut a = DMatrix::<f64>::zeros(2 * n, 2 * n);
+        for j in 0..n {
+            a[(j, n + j)] = 1.0;
+        }
+        a.view_mut((n, 0), (n, 2 * n)).copy_from(&lower);
+        let mut out: Vec<(f64, f64)> = a
+            .complex_eigenvalues()
+            .iter()
+            .filter(|l| l.im > 1e-6)
+            .map(|l| (l.norm(), -l.re / l.norm()))
+            .collect();
+        out.sort_by(|x, y| x.0.total_cmp(&y.0));
+        out
+    };
+    let locked = modes(&[HEAVE, PITCH]);
+    let free = modes(&[0, HEAVE, PITCH]);
+    println!("surge locked {locked:?}, surge free {free:?}");
+    assert!(
+        (free[0].0 - 4.00).abs() < 0.01 && (free[0].1 - 0.72).abs() < 0.01,
+        "{free:?}"
+    );
+    assert!(
+        (locked[0].0 - 3.53).abs() < 0.01 && (locked[0].1 - 0.62).abs() < 0.01,
+        "{locked:?}"
+    );
+    assert!((locked[1].0 - 7.7).abs() < 0.1, "{locked:?}");
+}
