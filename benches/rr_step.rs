@@ -1,6 +1,6 @@
-//! One full controller step: kinematics, Jacobian, damped pseudo-inverse, quasi-static ZMP and
-//! its gradient, index gradient, null-space term, limit checks, integration
-//! (`Controller::step`), and the FMU's unit of work, `Controller::advance` over one 1 ms
+//! One full controller step: the pitch estimator, kinematics, Jacobian, damped pseudo-inverse,
+//! quasi-static ZMP and its gradient, index gradient, null-space term, limit checks, integration
+//! (`Controller::step`; also with the estimator off, for its cost in the same run), and the FMU's unit of work, `Controller::advance` over one 1 ms
 //! communication step (the step plus the outputs).
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
@@ -9,8 +9,13 @@ use uvms_zmp::controller::Inputs;
 use uvms_zmp::{Config, Mode, TestbedController};
 
 fn controller(mode: Mode) -> (TestbedController, Inputs<3>) {
+    controller_with(mode, true)
+}
+
+fn controller_with(mode: Mode, estimator: bool) -> (TestbedController, Inputs<3>) {
     let mut config = Config::default();
     config.controller.mode = mode;
+    config.pitch_estimator.enabled = estimator;
     let mut c = TestbedController::new(&config).unwrap();
     let inputs = Inputs::<3> {
         q_meas: DEFAULT_Q0,
@@ -21,12 +26,13 @@ fn controller(mode: Mode) -> (TestbedController, Inputs<3>) {
 }
 
 fn bench(crit: &mut Criterion) {
-    for (name, mode) in [
-        ("rr_step", Mode::RedundancyResolution),
-        ("pi_step", Mode::PseudoInverse),
+    for (name, mode, estimator) in [
+        ("rr_step", Mode::RedundancyResolution, true),
+        ("rr_step_estimator_off", Mode::RedundancyResolution, false),
+        ("pi_step", Mode::PseudoInverse, true),
     ] {
         crit.bench_function(name, |b| {
-            let (mut c, inputs) = controller(mode);
+            let (mut c, inputs) = controller_with(mode, estimator);
             let start = c.state();
             let mut k = 0u64;
             b.iter(|| {
