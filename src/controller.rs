@@ -224,8 +224,8 @@ pub struct Outputs<const N: usize> {
     pub q_cmd: [f64; N],
     /// Commanded joint rates `qd_cmd_i` \[rad/s\].
     pub qd_cmd: [f64; N],
-    /// ZMP x from the floater's CG, quasi-static eq. (11), earth frame, of the commanded joints
-    /// at the measured pitch: what the controller drives to the target \[m\].
+    /// ZMP x from the floater's CG, quasi-static eq. (11), earth frame, of the internal model's
+    /// joints at the estimated pitch: what the controller drives to the target \[m\].
     pub x_zmp: f64,
     /// The same of the measured joints: what the rig does \[m\].
     pub x_zmp_meas: f64,

@@ -301,3 +301,76 @@ fn an_external_reference_out_of_reach_is_flagged_while_it_is() {
     );
     assert!(seen[2000..].iter().all(|b| !b), "not cleared after");
 }
+
+/// The servo lead moves only what is sent: `q_cmd = q + lead qd_cmd` within the limits, the
+/// internal model (the state, x_zmp, the rates) the same as without it.
+#[test]
+fn the_servo_lead_moves_the_sent_command_only() {
+    let run = |lead: f64| {
+        let mut config = Config::default();
+        config.controller.servo_lead = vec![lead; 3];
+        let mut c = TestbedController::new(&config).unwrap();
+        let mut inputs = Inputs::<3> {
+            q_meas: Q0,
+            ..Inputs::default()
+        };
+        c.initialize(0.0, &inputs).unwrap();
+        let mut out = Vec::new();
+        for k in 0..3000 {
+            let o = *c.advance(k as f64 * 1e-3, 1e-3, &inputs).unwrap();
+            inputs.q_meas = c.state().q_cmd; // servos that follow the internal model
+            out.push((o, c.state()));
+        }
+        out
+    };
+    let (plain, led) = (run(0.0), run(0.1));
+    let config = Config::default();
+    let mut moved = 0.0f64;
+    for ((a, sa), (b, sb)) in plain.iter().zip(&led) {
+        assert_eq!(sa.q_cmd, sb.q_cmd);
+        assert_eq!(a.qd_cmd, b.qd_cmd);
+        assert_eq!(a.x_zmp, b.x_zmp);
+        for i in 0..3 {
+            let l = &config.links[i];
+            let want = (sa.q_cmd[i] + 0.1 * a.qd_cmd[i]).clamp(l.q_min, l.q_max);
+            assert_eq!(b.q_cmd[i], want);
+            assert_eq!(a.q_cmd[i], sa.q_cmd[i]);
+            moved = moved.max((b.q_cmd[i] - a.q_cmd[i]).abs());
+        }
+    }
+    assert!(
+        moved > 1e-3,
+        "the lead moved the command by {moved} rad at most"
+    );
+}
+
+/// At a joint limit the lead does not push the command past it.
+#[test]
+fn the_servo_lead_stays_within_the_joint_limits() {
+    let mut config = Config::default();
+    config.controller.servo_lead = vec![10.0; 3];
+    let mut c = TestbedController::new(&config).unwrap();
+    let mut inputs = Inputs::<3> {
+        q_meas: Q0,
+        ..Inputs::default()
+    };
+    c.initialize(0.0, &inputs).unwrap();
+    let mut at_a_limit = 0;
+    for k in 0..6000 {
+        let o = *c.advance(k as f64 * 1e-3, 1e-3, &inputs).unwrap();
+        inputs.q_meas = c.state().q_cmd;
+        for (i, l) in config.links.iter().enumerate() {
+            assert!(
+                o.q_cmd[i] >= l.q_min && o.q_cmd[i] <= l.q_max,
+                "step {k}, joint {i}"
+            );
+            if o.q_cmd[i] == l.q_min || o.q_cmd[i] == l.q_max {
+                at_a_limit += 1;
+            }
+        }
+    }
+    assert!(
+        at_a_limit > 0,
+        "a 10 s lead never met a limit: the test shows nothing"
+    );
+}

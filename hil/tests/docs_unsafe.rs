@@ -36,7 +36,11 @@ fn the_docs_name_every_file_with_unsafe() {
             continue;
         }
         seen += 1;
-        let rel = f.strip_prefix(root.join("src")).unwrap().to_string_lossy().to_string();
+        let rel = f
+            .strip_prefix(root.join("src"))
+            .unwrap()
+            .to_string_lossy()
+            .to_string();
         // A file of a module folder may be named by its folder (`fmu_host`).
         let folder = rel.split('/').next().unwrap().to_string();
         let named = docs.contains(&format!("`{rel}`"))
@@ -45,6 +49,9 @@ fn the_docs_name_every_file_with_unsafe() {
             missing.push(rel);
         }
     }
-    assert!(seen >= 5, "only {seen} files with unsafe found: the scan is broken");
+    assert!(
+        seen >= 5,
+        "only {seen} files with unsafe found: the scan is broken"
+    );
     assert!(missing.is_empty(), "docs/hil.md does not name {missing:?}");
 }
