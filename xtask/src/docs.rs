@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 
 use fmi2_export::{Causality, Model, VarType};
 use uvms_zmp::Config;
-use UvmsZmpController::variables::{
+use uvms_zmp_fmu::variables::{
     q_meas_start, Parameters, INT_PARAMS, PARAMS, STATUS_BITS, VR_PARAM_BASE,
 };
 
@@ -67,7 +67,7 @@ fn num(v: f64) -> String {
 }
 
 pub fn index_html() -> String {
-    let d = UvmsZmpController::UvmsZmp::description();
+    let d = uvms_zmp_fmu::UvmsZmp::description();
     let mut h = String::new();
     let _ = write!(
         h,
@@ -452,7 +452,7 @@ mod tests {
     fn every_variable_is_on_the_page_with_its_unit_and_description() {
         let page = index_html();
         let page = &page[page.find("<h2 id=\"variables\">").unwrap()..];
-        let d = UvmsZmpController::UvmsZmp::description();
+        let d = uvms_zmp_fmu::UvmsZmp::description();
         for v in &d.variables {
             let row = format!("<tr><td><code>{}</code></td>", esc(v.name));
             let at = page

@@ -13,11 +13,13 @@ pub fn root() -> PathBuf {
         .to_path_buf()
 }
 
-/// One FMU of the workspace: its binding crate and its checked-in generated files.
+/// One FMU of the workspace: its cdylib crate and its checked-in generated files (the model
+/// itself comes from the model crate, an rlib that xtask links).
 pub struct FmuSpec {
     /// The `modelIdentifier`, also the cdylib's name and the FMU's file name.
     pub model_identifier: &'static str,
-    /// The binding crate's package name (for `cargo build -p`).
+    /// The package of the cdylib crate, the only one that defines the FMI exports (for
+    /// `cargo build -p`).
     pub package: &'static str,
     /// The checked-in modelDescription.xml.
     pub xml_path: &'static str,
@@ -32,21 +34,21 @@ pub struct FmuSpec {
 /// The controller FMU.
 pub const CONTROLLER: FmuSpec = FmuSpec {
     model_identifier: "UvmsZmpController",
-    package: "uvms_zmp_fmu",
+    package: "uvms_zmp_fmu_cdylib",
     xml_path: "modelDescription/UvmsZmpController.xml",
     header_path: "fmu/include/UvmsZmpController.h",
     include_guard: "UVMS_ZMP_CONTROLLER_H",
-    description: UvmsZmpController::UvmsZmp::description,
+    description: uvms_zmp_fmu::UvmsZmp::description,
 };
 
 /// The floater plant FMU.
 pub const PLANT: FmuSpec = FmuSpec {
     model_identifier: "UvmsFloaterPlant",
-    package: "uvms_floater_plant_fmu",
+    package: "uvms_floater_plant_fmu_cdylib",
     xml_path: "modelDescription/UvmsFloaterPlant.xml",
     header_path: "fmu/include/UvmsFloaterPlant.h",
     include_guard: "UVMS_FLOATER_PLANT_H",
-    description: UvmsFloaterPlant::FloaterPlant::description,
+    description: uvms_floater_plant_fmu::FloaterPlant::description,
 };
 
 /// Every FMU `cargo xtask fmu` builds.
@@ -144,6 +146,22 @@ mod tests {
             stale.is_empty(),
             "stale: {stale:?}; run `cargo xtask generate`"
         );
+    }
+
+    /// xtask links the model crates of both FMUs into one program, as a test or an in-process
+    /// host would. That links only because the FMI exports are in the cdylib crates alone: the
+    /// root Cargo.toml builds each model crate as one object in the dev profile, so exports in
+    /// a model crate would make this binary fail to link in `cargo test`, not only in release.
+    #[test]
+    fn the_models_of_both_fmus_link_into_one_program() {
+        let ids: Vec<&str> = super::FMUS
+            .iter()
+            .map(|f| (f.description)().model_identifier)
+            .collect();
+        assert_eq!(ids, ["UvmsZmpController", "UvmsFloaterPlant"]);
+        for fmu in super::FMUS {
+            assert_eq!((fmu.description)().model_identifier, fmu.model_identifier);
+        }
     }
 
     /// The FMI 2.0 CS function set: the common functions and the Co-Simulation ones.

@@ -2,7 +2,8 @@
 //!
 //! This crate only binds the core controller to the generic layer `fmi2_export`: the variable
 //! table ([`mod@variables`]), the mapping of FMI calls onto [`uvms_zmp::controller::Controller`]
-//! ([`UvmsZmp`]), and the 34 C exports, `include!`d from the layer at the bottom of this file.
+//! ([`UvmsZmp`]). The 34 C exports are not here but in the cdylib crate of `cdylib/`
+//! (`UvmsZmpController.so`), so that one program may link the model crates of both FMUs.
 //!
 //! - Parameters are collected in [`Parameters`] (a [`Config`]) and applied at
 //!   fmi2ExitInitializationMode, where the config is validated; an invalid value is refused
@@ -19,7 +20,6 @@
 //!   one warning naming the reference and the reach and returns fmi2Warning; when it is back in
 //!   reach, an event line says so.
 
-#![allow(non_snake_case)] // the library name must be the modelIdentifier, UvmsZmpController
 pub mod variables;
 
 use std::fmt;
@@ -535,13 +535,6 @@ impl Model for UvmsZmp {
         self.controller = Some(c);
         Ok(())
     }
-}
-
-/// The 34 FMI 2.0 CS exports, bound to this model.
-#[allow(non_snake_case)]
-pub mod fmi2_exports {
-    type Model = crate::UvmsZmp;
-    include!("../../fmi2/src/exports.rs");
 }
 
 /// modelDescription.xml of this FMU (used by xtask and the staleness test).

@@ -1,4 +1,5 @@
-//! The controller FMU through its C ABI (the rlib holds the same exports as the .so).
+//! The controller FMU through its C ABI: the exports are `include!`d here from the layer,
+//! exactly as the cdylib (`cdylib/`) does, and bound to the same model.
 
 #[path = "../../fmi2/tests/support/logger.rs"]
 mod logger;
@@ -7,12 +8,18 @@ use std::ffi::CString;
 use std::ptr::{null, null_mut};
 
 use fmi2_export::ffi::*;
+use fmi2_exports::*;
 use logger::Env;
 use uvms_zmp::config::Config;
 use uvms_zmp::controller::{Inputs, TestbedController};
 use uvms_zmp::simulation::{start_configuration, PitchPlant};
-use UvmsZmpController::fmi2_exports::*;
-use UvmsZmpController::variables::*;
+use uvms_zmp_fmu::variables::*;
+
+#[allow(non_snake_case, dead_code)]
+mod fmi2_exports {
+    type Model = uvms_zmp_fmu::UvmsZmp;
+    include!("../../fmi2/src/exports.rs");
+}
 
 /// The GUID as the checked-in modelDescription.xml states it (what importers pass).
 fn xml_guid() -> CString {
@@ -303,7 +310,7 @@ fn serialized_state_restored_into_a_fresh_instance_continues_identically() {
 #[test]
 fn every_variable_has_a_unit_or_is_an_integer_and_the_table_is_valid() {
     use fmi2_export::Model;
-    let d = UvmsZmpController::UvmsZmp::description();
+    let d = uvms_zmp_fmu::UvmsZmp::description();
     fmi2_export::xml::validate(&d).unwrap();
     for name in [
         "q_meas_1",
@@ -380,7 +387,7 @@ fn start_values_read_back_equal_the_xml() {
         assert_eq!(fmi2SetupExperiment(f.c, 0, 0.0, 0.0, 0, 0.0), fmi2OK);
         assert_eq!(fmi2EnterInitializationMode(f.c), fmi2OK);
     }
-    for v in UvmsZmpController::UvmsZmp::description().variables {
+    for v in uvms_zmp_fmu::UvmsZmp::description().variables {
         match v.ty {
             VarType::Real { start: Some(s), .. } => {
                 assert_eq!(f.reals(&[v.value_reference])[0], s, "{}", v.name)

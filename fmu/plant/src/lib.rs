@@ -1,8 +1,9 @@
 //! The `uvms_plant` floater plant as an FMI 2.0 Co-Simulation FMU (`UvmsFloaterPlant`).
 //!
 //! This crate only binds the plant crate to the generic layer `fmi2_export`: the variable table
-//! ([`mod@variables`]), the mapping of FMI calls onto [`uvms_plant::Plant`] ([`FloaterPlant`]),
-//! and the 34 C exports, `include!`d from the layer at the bottom of this file.
+//! ([`mod@variables`]) and the mapping of FMI calls onto [`uvms_plant::Plant`] ([`FloaterPlant`]).
+//! The 34 C exports are not here but in the cdylib crate of `cdylib/` (`UvmsFloaterPlant.so`),
+//! so that one program may link the model crates of both FMUs.
 //!
 //! - Parameters are collected in [`Parameters`] (a [`PlantParams`] and the initial joints
 //!   `q_init_1..3`) and applied at fmi2ExitInitializationMode, where they are validated; an
@@ -28,7 +29,6 @@
 //!   The published outputs are the plant's, with the IMU's pitch and rate and the `x_zmp` at
 //!   the IMU's pitch, exactly what the plant's own IMU would give.
 
-#![allow(non_snake_case)] // the library name must be the modelIdentifier, UvmsFloaterPlant
 pub mod variables;
 
 use fmi2_export::{
@@ -416,13 +416,6 @@ impl Model for FloaterPlant {
         });
         Ok(())
     }
-}
-
-/// The 34 FMI 2.0 CS exports, bound to this model.
-#[allow(non_snake_case)]
-pub mod fmi2_exports {
-    type Model = crate::FloaterPlant;
-    include!("../../fmi2/src/exports.rs");
 }
 
 /// modelDescription.xml of this FMU (used by xtask and the staleness test).

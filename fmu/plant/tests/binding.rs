@@ -3,9 +3,9 @@
 //! applied by the binding, and serialized states.
 
 use fmi2_export::{InstantiateContext, Logger, Model, StateReader, StateWriter};
+use uvms_floater_plant_fmu::variables::*;
+use uvms_floater_plant_fmu::FloaterPlant;
 use uvms_plant::{Plant, PlantError, PlantInputs, PlantParams};
-use UvmsFloaterPlant::variables::*;
-use UvmsFloaterPlant::FloaterPlant;
 
 fn vr_of(name: &str) -> u32 {
     let i = PARAMS.iter().position(|p| p.name == name).unwrap();
