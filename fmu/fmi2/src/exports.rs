@@ -1,11 +1,13 @@
 // The 34 functions of FMI 2.0 Co-Simulation (the common functions plus the CS ones), each
 // written once, here.
 //
-// This file is not a module of `fmi2_export`: a model's cdylib `include!`s it inside a module
-// that first declares `type Model = TheModel;`. That way the `#[no_mangle]` symbols are defined
-// in the cdylib itself (a dependency's symbols would not be exported reliably), every model gets
-// the same exports from one source, and cbindgen reads this very file (with
+// This file is not a module of `fmi2_export`: a model's cdylib crate `include!`s it inside a
+// module that first declares `type Model = TheModel;`. That way the `#[no_mangle]` symbols are
+// defined in the cdylib itself (a dependency's symbols would not be exported reliably), every
+// model gets the same exports from one source, and cbindgen reads this very file (with
 // `cbindgen::Builder::with_src`) to generate the C header: no macro hides the functions from it.
+// Only a cdylib-only crate may include it (or a test binary): in an rlib the symbols of two
+// models would clash in any program that links both.
 //
 // Each function only forwards to the generic body in `fmi2_export::api`, which holds the panic
 // boundary, the NULL checks and the state machine.

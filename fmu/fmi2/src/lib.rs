@@ -2,17 +2,18 @@
 //!
 //! A model implements [`Model`] (a variable table plus init/step/get/set/state functions, all
 //! safe Rust); this crate does everything FMI: the 34 exported functions (in `src/exports.rs`,
-//! `include!`d by each model's cdylib), the state machine ([`state_machine`]), logging through
+//! `include!`d by each model's cdylib crate), the state machine ([`state_machine`]), logging through
 //! the importer's callback ([`logging`]), the panic and NULL-pointer boundary ([`api`]),
 //! FMU-state serialization ([`state_blob`]), resource-location parsing ([`resources`]) and
 //! modelDescription.xml plus GUID generation ([`xml`]). See `fmu/README.md` for the design.
 //!
-//! Binding a model (the whole per-model crate, besides the model itself):
+//! Binding a model: the model crate (an rlib) implements [`Model`]; a cdylib-only crate named
+//! after the `modelIdentifier` holds nothing but the exports:
 //! ```text
 //! #[allow(non_snake_case)]
 //! mod fmi2_exports {
-//!     type Model = crate::MyModel;
-//!     include!("../../fmi2/src/exports.rs");
+//!     type Model = my_model_crate::MyModel;
+//!     include!("../../../fmi2/src/exports.rs");
 //! }
 //! ```
 #![deny(unsafe_op_in_unsafe_fn)]
