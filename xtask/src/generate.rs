@@ -1,5 +1,6 @@
 //! The generated files that are checked in (each FMU's modelDescription XML and C header, the
-//! closed loop's SSP system structure), and their freshness check.
+//! closed loop's SSP system structure, the plant's variable table in `fmu/README.md`), and their
+//! freshness check.
 
 use std::path::{Path, PathBuf};
 
@@ -93,6 +94,7 @@ fn generated() -> Result<Vec<(&'static str, String)>, String> {
         out.push((fmu.header_path, header(fmu)?));
     }
     out.push((crate::ssp::SSD_PATH, crate::ssp::system_structure()?));
+    out.push((crate::tables::README_PATH, crate::tables::fmu_readme()?));
     Ok(out)
 }
 
@@ -140,7 +142,7 @@ pub fn check_all() -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     #[test]
-    fn checked_in_xml_header_and_ssd_are_fresh() {
+    fn checked_in_generated_files_are_fresh() {
         let stale = super::stale().unwrap();
         assert!(
             stale.is_empty(),
@@ -203,7 +205,7 @@ mod tests {
     ];
 
     #[test]
-    fn the_staleness_check_covers_every_fmu_and_the_ssd() {
+    fn the_staleness_check_covers_every_fmu_the_ssd_and_the_plant_table() {
         let paths: Vec<&str> = super::generated()
             .unwrap()
             .into_iter()
@@ -217,6 +219,7 @@ mod tests {
                 "modelDescription/UvmsFloaterPlant.xml",
                 "fmu/include/UvmsFloaterPlant.h",
                 "modelDescription/SystemStructure.ssd",
+                "fmu/README.md",
             ]
         );
     }
