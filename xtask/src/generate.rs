@@ -1,5 +1,6 @@
 //! The generated files that are checked in (each FMU's modelDescription XML and C header, the
-//! closed loop's SSP system structure), and their freshness check.
+//! closed loop's SSP system structure, the plant's variable table in `fmu/README.md`), and their
+//! freshness check.
 
 use std::path::{Path, PathBuf};
 
@@ -13,11 +14,13 @@ pub fn root() -> PathBuf {
         .to_path_buf()
 }
 
-/// One FMU of the workspace: its binding crate and its checked-in generated files.
+/// One FMU of the workspace: its cdylib crate and its checked-in generated files (the model
+/// itself comes from the model crate, an rlib that xtask links).
 pub struct FmuSpec {
     /// The `modelIdentifier`, also the cdylib's name and the FMU's file name.
     pub model_identifier: &'static str,
-    /// The binding crate's package name (for `cargo build -p`).
+    /// The package of the cdylib crate, the only one that defines the FMI exports (for
+    /// `cargo build -p`).
     pub package: &'static str,
     /// The checked-in modelDescription.xml.
     pub xml_path: &'static str,
@@ -32,21 +35,21 @@ pub struct FmuSpec {
 /// The controller FMU.
 pub const CONTROLLER: FmuSpec = FmuSpec {
     model_identifier: "UvmsZmpController",
-    package: "uvms_zmp_fmu",
+    package: "uvms_zmp_fmu_cdylib",
     xml_path: "modelDescription/UvmsZmpController.xml",
     header_path: "fmu/include/UvmsZmpController.h",
     include_guard: "UVMS_ZMP_CONTROLLER_H",
-    description: UvmsZmpController::UvmsZmp::description,
+    description: uvms_zmp_fmu::UvmsZmp::description,
 };
 
 /// The floater plant FMU.
 pub const PLANT: FmuSpec = FmuSpec {
     model_identifier: "UvmsFloaterPlant",
-    package: "uvms_floater_plant_fmu",
+    package: "uvms_floater_plant_fmu_cdylib",
     xml_path: "modelDescription/UvmsFloaterPlant.xml",
     header_path: "fmu/include/UvmsFloaterPlant.h",
     include_guard: "UVMS_FLOATER_PLANT_H",
-    description: UvmsFloaterPlant::FloaterPlant::description,
+    description: uvms_floater_plant_fmu::FloaterPlant::description,
 };
 
 /// Every FMU `cargo xtask fmu` builds.
@@ -91,6 +94,7 @@ fn generated() -> Result<Vec<(&'static str, String)>, String> {
         out.push((fmu.header_path, header(fmu)?));
     }
     out.push((crate::ssp::SSD_PATH, crate::ssp::system_structure()?));
+    out.push((crate::tables::README_PATH, crate::tables::fmu_readme()?));
     Ok(out)
 }
 
@@ -138,12 +142,28 @@ pub fn check_all() -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     #[test]
-    fn checked_in_xml_header_and_ssd_are_fresh() {
+    fn checked_in_generated_files_are_fresh() {
         let stale = super::stale().unwrap();
         assert!(
             stale.is_empty(),
             "stale: {stale:?}; run `cargo xtask generate`"
         );
+    }
+
+    /// xtask links the model crates of both FMUs into one program, as a test or an in-process
+    /// host would. That links only because the FMI exports are in the cdylib crates alone: the
+    /// root Cargo.toml builds each model crate as one object in the dev profile, so exports in
+    /// a model crate would make this binary fail to link in `cargo test`, not only in release.
+    #[test]
+    fn the_models_of_both_fmus_link_into_one_program() {
+        let ids: Vec<&str> = super::FMUS
+            .iter()
+            .map(|f| (f.description)().model_identifier)
+            .collect();
+        assert_eq!(ids, ["UvmsZmpController", "UvmsFloaterPlant"]);
+        for fmu in super::FMUS {
+            assert_eq!((fmu.description)().model_identifier, fmu.model_identifier);
+        }
     }
 
     /// The FMI 2.0 CS function set: the common functions and the Co-Simulation ones.
@@ -185,7 +205,7 @@ mod tests {
     ];
 
     #[test]
-    fn the_staleness_check_covers_every_fmu_and_the_ssd() {
+    fn the_staleness_check_covers_every_fmu_the_ssd_and_the_plant_table() {
         let paths: Vec<&str> = super::generated()
             .unwrap()
             .into_iter()
@@ -199,6 +219,7 @@ mod tests {
                 "modelDescription/UvmsFloaterPlant.xml",
                 "fmu/include/UvmsFloaterPlant.h",
                 "modelDescription/SystemStructure.ssd",
+                "fmu/README.md",
             ]
         );
     }
