@@ -11,9 +11,10 @@ use fmi2_export::{Unit, Variable};
 use uvms_plant::params::N_JOINTS;
 use uvms_plant::PlantParams;
 
-/// Real inputs, value references 0..=2: the servo position commands.
+/// Real inputs, value references 0..=5. The servo position commands `q_cmd_1..3`, 0..=2.
 pub const VR_Q_CMD: [u32; N_JOINTS] = [0, 1, 2];
-/// Value references of the servo velocity commands `qd_cmd_1..3` (feed-forward).
+/// The servo velocity commands `qd_cmd_1..3` (fed forward with servo_velocity_feedforward_i),
+/// 3..=5.
 pub const VR_QD_CMD: [u32; N_JOINTS] = [3, 4, 5];
 
 /// Real outputs, value references 100..=119.
