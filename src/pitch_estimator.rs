@@ -44,6 +44,41 @@ pub struct EstimatorState {
 pub struct PitchEstimator {
     params: PitchEstimatorConfig,
     state: EstimatorState,
+    /// The implicit step's coefficients for the last step length (derived data: a step of the
+    /// same length, the usual case, divides by nothing).
+    coefficients: Coefficients,
+}
+
+/// [`PitchEstimator::update`]'s coefficients for one step length `h`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Coefficients {
+    h: f64,
+    /// `1 / (1 + h omega_c)` and `h omega_c / (1 + h omega_c)`.
+    rate_keep: f64,
+    rate_take: f64,
+    /// With `d = 1 + h k_p + h^2 k_i`: `1 / d`, `h / d` and `(h k_p + h^2 k_i) / d`.
+    pitch_keep: f64,
+    pitch_rate: f64,
+    pitch_take: f64,
+    /// `h k_i`.
+    bias_gain: f64,
+}
+
+impl Coefficients {
+    fn of(p: &PitchEstimatorConfig, h: f64) -> Self {
+        let a = h * p.rate_cutoff;
+        let pull = h * p.crossover + h * h * p.bias_gain;
+        let d = 1.0 + pull;
+        Coefficients {
+            h,
+            rate_keep: 1.0 / (1.0 + a),
+            rate_take: a / (1.0 + a),
+            pitch_keep: 1.0 / d,
+            pitch_rate: h / d,
+            pitch_take: pull / d,
+            bias_gain: h * p.bias_gain,
+        }
+    }
 }
 
 impl PitchEstimator {
@@ -52,6 +87,7 @@ impl PitchEstimator {
         PitchEstimator {
             params,
             state: EstimatorState::default(),
+            coefficients: Coefficients::of(&params, 1e-3),
         }
     }
 
@@ -86,18 +122,18 @@ impl PitchEstimator {
             self.initialize(pitch_meas, rate_meas);
             return (pitch_meas, rate_meas);
         }
-        let p = &self.params;
+        if self.coefficients.h != h {
+            self.coefficients = Coefficients::of(&self.params, h);
+        }
+        let c = &self.coefficients;
         let s = &mut self.state;
-        // Implicit Euler on (theta_hat, b_hat) together: with e = theta_m - theta_hat_new,
-        //   theta_new = theta + h (omega_m - b_new + k_p e),  b_new = b - h k_i e.
-        // Substituting b_new gives theta_new in closed form.
-        let a = h * p.rate_cutoff;
-        s.rate = (s.rate + a * (rate_meas - s.bias)) / (1.0 + a);
-        let (kp, ki) = (p.crossover, p.bias_gain);
-        let denom = 1.0 + h * kp + h * h * ki;
-        let theta = (s.pitch + h * s.rate + (h * kp + h * h * ki) * pitch_meas) / denom;
-        let e = pitch_meas - theta;
-        s.bias -= h * ki * e;
+        // Implicit Euler, the rate first: rate_new = (rate + a (omega_m - b)) / (1 + a). Then
+        // (theta_hat, b_hat) together: with e = theta_m - theta_new,
+        //   theta_new = theta + h (rate_new + k_p e - ...),  b_new = b - h k_i e,
+        // which solved for theta_new is (theta + h rate_new + (h k_p + h^2 k_i) theta_m) / d.
+        s.rate = c.rate_keep * s.rate + c.rate_take * (rate_meas - s.bias);
+        let theta = c.pitch_keep * s.pitch + c.pitch_rate * s.rate + c.pitch_take * pitch_meas;
+        s.bias -= c.bias_gain * (pitch_meas - theta);
         s.pitch = theta;
         (s.pitch, s.rate)
     }
