@@ -277,17 +277,24 @@ class _Recorder:
             col.append(x)
 
 
+def step_count(t_end: float, h: float) -> int:
+    """The number of steps h from 0 to t_end; CosimError unless t_end is a whole number of
+    steps and h a whole number of nanoseconds."""
+    n_steps = round(t_end / h) if h > 0 else 0
+    if (n_steps < 1 or abs(n_steps * h - t_end) > 1e-9 * t_end
+            or abs(round(h * 1e9) - h * 1e9) > 1e-6):
+        raise CosimError(f"t_end = {t_end} s must be a whole number of steps h = "
+                         f"{h} s, and h a whole number of nanoseconds")
+    return n_steps
+
+
 def run(controller_fmu: str, plant_fmu: str, system: System,
         record: bool = True) -> Result:
     """Runs the closed loop from 0 to `system.t_end` at the step `system.h`.
 
     Raises CosimError naming the FMU and the call when an FMU refuses one.
     """
-    n_steps = round(system.t_end / system.h) if system.h > 0 else 0
-    if (n_steps < 1 or abs(n_steps * system.h - system.t_end) > 1e-9 * system.t_end
-            or abs(round(system.h * 1e9) - system.h * 1e9) > 1e-6):
-        raise CosimError(f"t_end = {system.t_end} s must be a whole number of steps h = "
-                         f"{system.h} s, and h a whole number of nanoseconds")
+    n_steps = step_count(system.t_end, system.h)
     slaves = {CONTROLLER: Slave(controller_fmu, CONTROLLER), PLANT: Slave(plant_fmu, PLANT)}
     try:
         return _run(slaves, system, n_steps, record)
