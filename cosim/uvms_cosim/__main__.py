@@ -9,6 +9,10 @@
   python -m uvms_cosim twin-run --hil BIN [--rate HZ] [--out DIR]
       the paper's Section IV RR run through `uvms-hil run` against the digital twin: the
       runner's log and summary, and its figure next to the co-simulation
+  python -m uvms_cosim sweep SPEC --out DIR [--size NAME] [--workers N] [--scheduler ADDR]
+                             [--batch-size K]
+      a Monte Carlo or parameter sweep of the closed loop on Dask (docs/sweeps.md): one
+      Parquet row per case in DIR/results.parquet; a second run resumes it
 """
 from __future__ import annotations
 
@@ -93,11 +97,15 @@ def main(argv=None) -> int:
                     help="the rate of the runner and the twin [Hz] (default 200)")
     tw.add_argument("--out", default=str(fmus.parent / "figures"), help="figure folder")
     tw.add_argument("--work", default=str(fmus.parent / "hil"), help="log and twin folder")
+    from .sweep import cli as sweep_cli
+    sweep_cli.add_parser(sub)
     args = ap.parse_args(argv)
     for path in (args.controller, args.plant):
         if not Path(path).is_file():
             print(f"error: FMU {path} not found (build it with `cargo xtask fmu`)", file=sys.stderr)
             return 2
+    if args.command == "sweep":
+        return sweep_cli.main(args)
     if args.command == "run":
         case = paper.Case(args.scenario, args.method,
                           sc.Plant(realistic=args.realistic, thruster=args.thruster,
