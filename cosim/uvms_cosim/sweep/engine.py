@@ -32,7 +32,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, TextIO
+from typing import Any, Callable, List, Mapping, Optional, Sequence, TextIO
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -43,7 +43,7 @@ from .run_case import Context, run_batch
 from .spec import Spec
 from .table import schema
 
-DEFAULT_BATCH_SIZE = 8
+DEFAULT_BATCH_SIZE = 4
 RETRIES = 2
 FORMAT = 1
 MANIFEST, CASES, RESULTS, PARTS = "sweep.json", "cases.parquet", "results.parquet", "parts"
@@ -116,6 +116,7 @@ def _prepare(out: Path, spec: Spec, cases, batch_size: Optional[int], ctx: Conte
         if batch_size is not None and batch_size != size:
             raise SweepError(f"{out} was started with batch size {size}, not {batch_size}: "
                              "resume with the same batch size (or none)")
+        (out / PARTS).mkdir(exist_ok=True)
         for stale in (out / PARTS).glob(".*.tmp"):
             stale.unlink()
         return size

@@ -1,5 +1,6 @@
-"""A spec expanded into its cases: one row per (scenario entry, grid point, draw), in that
-order, every parameter's value under its FMU's name, a stable id and the case's seed.
+"""A spec expanded into its cases: one row per (draw, grid point, scenario entry), in that
+order (so that a batch of consecutive cases mixes the slow scenarios with the fast ones), every
+parameter's value under its FMU's name, a stable id and the case's seed.
 
 The draws: n points in [0, 1)^d for the d drawn parameters (plain Monte Carlo from a numpy
 Generator seeded with the spec's seed, or scipy.stats.qmc's scrambled Latin hypercube or Sobol
@@ -80,10 +81,10 @@ def expand(spec: Spec) -> List[Dict[str, Any]]:
     total = len(spec.scenarios) * len(points) * spec.n
     width = max(6, len(str(total - 1)))
     cases: List[Dict[str, Any]] = []
-    for s_index, entry in enumerate(spec.scenarios):
+    for i in range(spec.n):
         for g_index, point in enumerate(points):
             on_grid = {g.name: x for g, x in zip(grids, point)}
-            for i in range(spec.n):
+            for s_index, entry in enumerate(spec.scenarios):
                 values: Dict[str, Any] = {}
                 for p in spec.parameters:
                     if isinstance(p, Fixed):

@@ -18,7 +18,6 @@ on top of the stepping (0.14 s for Section IV at 1 ms, 1.5 s for V.2).
 from __future__ import annotations
 
 import functools
-import math
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple
@@ -55,12 +54,16 @@ def plant_of(entry: Scenario, seed: int) -> sc.Plant:
                     payload_in_model=entry.payload_in_model, imu_seed=seed)
 
 
+def controller_config(case: Mapping[str, Any], ctx: Context) -> Dict[str, float]:
+    """The controller's configuration in the case: its FMU's defaults, the case's over them."""
+    return {**_defaults(ctx.controller_fmu), **_of(case, "controller")}
+
+
 def systems(case: Mapping[str, Any], ctx: Context) -> List[Tuple[str, master.System]]:
     """The case's system of each method of its scenario entry."""
     entry = ctx.spec.scenarios[case["scenario_index"]]
     ctl, pl = _of(case, "controller"), _of(case, "plant")
-    cdef = {**_defaults(ctx.controller_fmu), **ctl}
-    pdef = _defaults(ctx.plant_fmu)
+    cdef, pdef = controller_config(case, ctx), _defaults(ctx.plant_fmu)
     build = sc.section_iv if entry.scenario == "section_iv" else sc.pitch_experiment
     plant = plant_of(entry, case["seed"])
     out = []
@@ -76,7 +79,7 @@ def run_case(case: Mapping[str, Any], ctx: Context) -> Dict[str, Any]:
     """The case's result row: the case's own columns, its metrics, claims, error, wall time."""
     start = time.perf_counter()
     entry = ctx.spec.scenarios[case["scenario_index"]]
-    cdef = {**_defaults(ctx.controller_fmu), **_of(case, "controller")}
+    cdef = controller_config(case, ctx)
     row: Dict[str, Any] = dict(case)
     figures: Dict[str, dict] = {}
     error: Optional[str] = None

@@ -15,7 +15,7 @@ import inspect
 import math
 import tomllib
 from dataclasses import dataclass
-from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
+from typing import Any, List, Mapping, Optional, Tuple, Union
 
 from .. import master, paper, scenarios as sc
 from .distributions import Distribution, LogNormal, Normal, number, parse_distribution
