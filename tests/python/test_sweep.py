@@ -291,8 +291,7 @@ def spec20(catalog):
 def reference(spec20, controller_fmu, plant_fmu, tmp_path_factory):
     """The 20 cases on a 1-worker LocalCluster, in batches of 3."""
     out = tmp_path_factory.mktemp("sweep_one_worker")
-    o = engine.run(spec20, controller_fmu, plant_fmu, out, workers=1, batch_size=3,
-                   progress=None)
+    o = engine.run(spec20, controller_fmu, plant_fmu, out, workers=1, batch_size=3)
     assert o.complete and o.ran == 7 and o.table.num_rows == 20
     return o.table
 
@@ -325,8 +324,7 @@ def test_the_reference_run(reference, spec20):
 
 
 def test_two_workers_give_the_same_table(reference, spec20, controller_fmu, plant_fmu, tmp_path):
-    o = engine.run(spec20, controller_fmu, plant_fmu, tmp_path, workers=2, batch_size=4,
-                   progress=None)
+    o = engine.run(spec20, controller_fmu, plant_fmu, tmp_path, workers=2, batch_size=4)
     assert o.ran == 5
     assert ipc_bytes(o.table) == ipc_bytes(reference)
     on_disk = pq.read_table(tmp_path / engine.RESULTS)
@@ -336,23 +334,21 @@ def test_two_workers_give_the_same_table(reference, spec20, controller_fmu, plan
 def test_resume_runs_only_the_missing_batches(reference, spec20, controller_fmu, plant_fmu,
                                               cluster, tmp_path):
     first = engine.run(spec20, controller_fmu, plant_fmu, tmp_path, scheduler=cluster,
-                       batch_size=4, limit=2, progress=None)
+                       batch_size=4, limit=2)
     assert not first.complete and first.ran == 2
     parts = sorted((tmp_path / engine.PARTS).glob("*.parquet"))
     assert len(parts) == 2
     stamps = {p: p.stat().st_mtime_ns for p in parts}
-    second = engine.run(spec20, controller_fmu, plant_fmu, tmp_path, scheduler=cluster,
-                        progress=None)
+    second = engine.run(spec20, controller_fmu, plant_fmu, tmp_path, scheduler=cluster)
     assert (second.ran, second.skipped) == (3, 2)
     assert {p: p.stat().st_mtime_ns for p in parts} == stamps  # not run again
     ids = second.table.column("case_id").to_pylist()
     assert len(ids) == len(set(ids)) == 20
     assert ipc_bytes(second.table) == ipc_bytes(reference)
     with pytest.raises(engine.SweepError, match="batch size 4, not 3"):
-        engine.run(spec20, controller_fmu, plant_fmu, tmp_path, batch_size=3, progress=None)
+        engine.run(spec20, controller_fmu, plant_fmu, tmp_path, batch_size=3)
     with pytest.raises(engine.SweepError, match="another sweep"):
-        engine.run(dataclasses.replace(spec20, seed=8), controller_fmu, plant_fmu, tmp_path,
-                   progress=None)
+        engine.run(dataclasses.replace(spec20, seed=8), controller_fmu, plant_fmu, tmp_path)
 
 
 def test_a_worker_killed_mid_batch_loses_and_doubles_nothing(reference, spec20, controller_fmu,
@@ -362,11 +358,29 @@ def test_a_worker_killed_mid_batch_loses_and_doubles_nothing(reference, spec20, 
     out = tmp_path / "out"
     hook = CrashOnce(str(marker), ids[9])  # the second case of the third batch of 4
     o = engine.run(spec20, controller_fmu, plant_fmu, out, scheduler=cluster, batch_size=4,
-                   progress=None, before_case=hook)
+                   before_case=hook)
     assert marker.is_file(), "the hook did not kill a worker"
     assert o.complete and o.table.column("case_id").to_pylist() == ids
     assert ipc_bytes(o.table) == ipc_bytes(reference)
     assert not list((out / engine.PARTS).glob(".*"))  # no part left half-written
+
+
+def test_the_command_runs_a_sweep(reference, controller_fmu, plant_fmu, cluster, tmp_path,
+                                  capsys):
+    import tomli_w
+    spec = tmp_path / "spec.toml"
+    spec.write_text(tomli_w.dumps(base()))
+    out = tmp_path / "out"
+    argv = ["--controller", controller_fmu, "--plant", plant_fmu, "sweep", str(spec),
+            "--out", str(out), "--scheduler", cluster, "--batch-size", "10"]
+    assert cli_main.main(argv) == 0
+    printed = capsys.readouterr()
+    assert "20 cases, 0 failed to run" in printed.out
+    assert "iv_pitch: holds in 20 of 20" in printed.out
+    assert "sweep: 2/2 batches, 20/20 cases" in printed.err
+    assert ipc_bytes(pq.read_table(out / engine.RESULTS)) == ipc_bytes(reference)
+    assert cli_main.main(argv) == 0  # again: everything is there, nothing runs
+    assert "ran 0 batches, 2 already done" in capsys.readouterr().out
 
 
 def test_one_case_alone_reproduces_its_row(reference, spec20, controller_fmu, plant_fmu):
@@ -404,7 +418,10 @@ def test_a_failing_case_is_a_row_with_its_error(catalog, controller_fmu, plant_f
     """An FMU that refuses the case's parameters: the row says why, its claims are false."""
     spec = with_("parameters.plant.floater_mass", -1.0, with_("sweep.n", 1))
     s = sp.parse(spec, catalog)
-    row = rc.run_case(plan.expand(s)[0], rc.Context(controller_fmu, plant_fmu, s))
-    assert "floater_mass" in row["error"]
+    ctx = rc.Context(controller_fmu, plant_fmu, s)
+    row = rc.run_case(plan.expand(s)[0], ctx)
+    assert "floater_mass" in row["error"] and "must be positive" in row["error"]
     assert row["claim.iv_pitch"] is False
     assert table.to_table([row], table.schema(s)).num_rows == 1
+    # the message does not depend on what the process ran before (no instance serials)
+    assert rc.run_case(plan.expand(s)[0], ctx)["error"] == row["error"]

@@ -45,7 +45,8 @@ def main(args: argparse.Namespace) -> int:
         spec = spec_mod.load(args.spec, catalog, args.size)
         outcome = engine.run(spec, args.controller, args.plant, args.out,
                              workers=args.workers, scheduler=args.scheduler,
-                             batch_size=args.batch_size, spec_path=args.spec)
+                             batch_size=args.batch_size, spec_path=args.spec,
+                             progress=sys.stderr)
     except SpecError as e:
         print(f"error: {args.spec}: {e}", file=sys.stderr)
         return 2

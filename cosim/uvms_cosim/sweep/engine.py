@@ -27,7 +27,6 @@ import hashlib
 import json
 import logging
 import os
-import sys
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -135,7 +134,7 @@ def _prepare(out: Path, spec: Spec, cases, batch_size: Optional[int], ctx: Conte
 class Progress:
     """A line per finished batch on `stream`: batches and cases done, time so far, ETA."""
 
-    def __init__(self, batches: int, cases: int, stream: Optional[TextIO] = sys.stderr):
+    def __init__(self, batches: int, cases: int, stream: Optional[TextIO]):
         self.batches, self.cases, self.stream = batches, cases, stream
         self.done_batches = self.done_cases = 0
         self.start = time.monotonic()
@@ -167,11 +166,17 @@ def _client(workers: Optional[int], scheduler: Optional[str]):
 def run(spec: Spec, controller_fmu: str, plant_fmu: str, out, *,
         workers: Optional[int] = None, scheduler: Optional[str] = None,
         batch_size: Optional[int] = None, limit: Optional[int] = None,
-        progress: Optional[TextIO] = sys.stderr, spec_path: Optional[str] = None,
+        progress: Optional[TextIO] = None, spec_path: Optional[str] = None,
         before_case: Optional[Callable[[Mapping[str, Any]], None]] = None) -> Outcome:
     """Runs the spec's cases missing from `out` and, once none is missing, writes and returns
     the results table. `limit` runs at most that many of the missing batches (then stops);
-    `before_case` is passed to the workers' `run_batch` (the tests' fault injection)."""
+    `progress` is the stream of the progress lines (None: none); `before_case` is passed to
+    the workers' `run_batch` (the tests' fault injection)."""
+    if workers is not None and scheduler is not None:
+        raise SweepError("--workers sizes a LocalCluster: an existing scheduler has its own "
+                         "workers")
+    if workers is not None and workers < 1:
+        raise SweepError(f"--workers must be at least 1, got {workers}")
     out = Path(out)
     ctx = Context(str(controller_fmu), str(plant_fmu), spec)
     cases = plan.expand(spec)

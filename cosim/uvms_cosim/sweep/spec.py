@@ -101,7 +101,10 @@ class Spec:
     description: str = ""
 
     def parameter(self, name: str) -> Parameter:
-        return next(p for p in self.parameters if p.name == name)
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        raise KeyError(name)
 
     def drawn(self) -> Tuple[Drawn, ...]:
         return tuple(p for p in self.parameters if isinstance(p, Drawn))
