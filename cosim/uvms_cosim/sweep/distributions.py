@@ -22,6 +22,7 @@ import numpy as np
 from scipy import stats
 
 from .errors import SpecError
+from .fields import number
 
 
 @dataclass(frozen=True)
@@ -105,16 +106,6 @@ KINDS: Dict[str, Tuple[type, Tuple[str, ...], Tuple[str, ...]]] = {
     "normal": (Normal, ("mean", "sigma"), ("truncate",)),
     "lognormal": (LogNormal, ("median", "sigma"), ("truncate",)),
 }
-
-
-def number(value: Any, field: str) -> float:
-    """A TOML number (an integer or a float, not a boolean) as a float."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SpecError(field, f"a number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise SpecError(field, f"a finite number, got {value!r}")
-    return x
 
 
 def _interval(value: Any, field: str) -> Interval:

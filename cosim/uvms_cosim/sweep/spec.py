@@ -12,16 +12,19 @@ an error naming the TOML field (`SpecError`). docs/sweeps.md describes the forma
 from __future__ import annotations
 
 import inspect
-import math
 import tomllib
 from dataclasses import dataclass
-from typing import Any, List, Mapping, Optional, Tuple, Union
+from typing import Any, List, Mapping, Optional, Tuple
 
 from .. import master, paper, scenarios as sc
-from .distributions import Distribution, LogNormal, Normal, number, parse_distribution
 from .errors import SpecError
+from .fields import boolean, integer, number, only, strings, table
 from .metrics import METRICS
-from .variables import FMUS, Catalog, Variable
+from .parameters import Derived, Drawn, Fixed, Grid, Parameter, parse_parameters
+from .variables import Catalog
+
+__all__ = ["Derived", "Drawn", "Fixed", "Grid", "Parameter", "Scenario", "Spec", "SpecError",
+           "load", "parse", "t_end"]
 
 SCENARIOS = {"section_iv": sc.section_iv, "pitch_experiment": sc.pitch_experiment}
 SCENARIO_METHODS = {"section_iv": ("PI", "RR"), "pitch_experiment": ("RR", "pitch_feedback")}
@@ -30,8 +33,6 @@ SCENARIO_KEYS = ("scenario", "methods", "claims") + PLANT_OPTIONS
 SAMPLINGS = ("monte_carlo", "lhs", "sobol")
 SWEEP_KEYS = ("seed", "n", "sampling", "step", "metrics", "description")
 SECTIONS = ("sweep", "sizes", "scenarios", "parameters")
-# parameters a case's scenario sets itself, not to be swept
-RESERVED = {"controller.mode": "the scenario's methods choose the control law"}
 
 
 def t_end(scenario: str) -> float:
@@ -56,34 +57,6 @@ class Scenario:
         return "+".join(self.methods)
 
 
-@dataclass(frozen=True)
-class Fixed:
-    name: str                    # "plant.floater_mass"
-    value: Union[int, float]
-
-
-@dataclass(frozen=True)
-class Grid:
-    name: str
-    values: Tuple[Union[int, float], ...]
-
-
-@dataclass(frozen=True)
-class Drawn:
-    name: str
-    dist: Distribution
-
-
-@dataclass(frozen=True)
-class Derived:
-    """value = scale * (the case's value of `source`) + offset."""
-    name: str
-    source: str
-    scale: float
-    offset: float
-
-
-Parameter = Union[Fixed, Grid, Drawn, Derived]
 
 
 @dataclass(frozen=True)
@@ -128,13 +101,13 @@ def parse(data: Mapping[str, Any], catalog: Catalog, size: Optional[str] = None)
     for key in data:
         if key not in SECTIONS:
             raise SpecError(key, f"unknown section ({', '.join(SECTIONS)})")
-    sweep = _table(data.get("sweep", {}), "sweep")
-    _only(sweep, SWEEP_KEYS, "sweep")
+    sweep = table(data.get("sweep", {}), "sweep")
+    only(sweep, SWEEP_KEYS, "sweep")
     if "seed" not in sweep:
         raise SpecError("sweep.seed", "a sweep needs a seed (an integer >= 0)")
-    seed = _integer(sweep["seed"], "sweep.seed", low=0)
+    seed = integer(sweep["seed"], "sweep.seed", low=0)
     sizes = _sizes(data.get("sizes", {}))
-    n, n_field = _integer(sweep.get("n", 1), "sweep.n", low=1), "sweep.n"
+    n, n_field = integer(sweep.get("n", 1), "sweep.n", low=1), "sweep.n"
     if size is not None:
         if size not in dict(sizes):
             raise SpecError(f"sizes.{size}", f"no such size (the spec has: "
@@ -152,7 +125,7 @@ def parse(data: Mapping[str, Any], catalog: Catalog, size: Optional[str] = None)
             master.step_count(t_end(s), step)
         except master.CosimError as e:
             raise SpecError("sweep.step", f"{s}: {e}") from None
-    params, integer = _parameters(_table(data.get("parameters", {}), "parameters"), catalog)
+    params, integers = parse_parameters(table(data.get("parameters", {}), "parameters"), catalog)
     if sampling == "sobol" and any(isinstance(p, Drawn) for p in params) and n & (n - 1):
         raise SpecError(n_field, f"a Sobol plan needs n a power of two (its balance), got {n}")
     metrics = _metrics(sweep.get("metrics"), scenarios)
@@ -160,59 +133,26 @@ def parse(data: Mapping[str, Any], catalog: Catalog, size: Optional[str] = None)
     if not isinstance(description, str):
         raise SpecError("sweep.description", f"a string, got {description!r}")
     return Spec(seed=seed, n=n, sampling=sampling, step=step, metrics=metrics,
-                scenarios=scenarios, parameters=params, integer=integer, sizes=sizes,
+                scenarios=scenarios, parameters=params, integer=integers, sizes=sizes,
                 size=size, description=description)
 
 
-def _table(value: Any, field: str) -> Mapping[str, Any]:
-    if not isinstance(value, dict):
-        raise SpecError(field, f"a table, got {value!r}")
-    return value
-
-
-def _only(table: Mapping[str, Any], allowed: Tuple[str, ...], field: str, what: str = "key"):
-    for key in table:
-        if key not in allowed:
-            raise SpecError(f"{field}.{key}", f"unknown {what} ({', '.join(allowed)})")
-
-
-def _integer(value: Any, field: str, low: Optional[int] = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise SpecError(field, f"an integer, got {value!r}")
-    if low is not None and value < low:
-        raise SpecError(field, f"an integer >= {low}, got {value}")
-    return value
-
-
-def _boolean(value: Any, field: str) -> bool:
-    if not isinstance(value, bool):
-        raise SpecError(field, f"true or false, got {value!r}")
-    return value
-
-
-def _strings(value: Any, field: str) -> List[str]:
-    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise SpecError(field, f"a list of names, got {value!r}")
-    for i, v in enumerate(value):
-        if v in value[:i]:
-            raise SpecError(f"{field}[{i}]", f"{v!r} is listed twice")
-    return value
 
 
 def _sizes(value: Any) -> Tuple[Tuple[str, int], ...]:
-    table = _table(value, "sizes")
-    return tuple((k, _integer(v, f"sizes.{k}", low=1)) for k, v in table.items())
+    sizes = table(value, "sizes")
+    return tuple((k, integer(v, f"sizes.{k}", low=1)) for k, v in sizes.items())
 
 
 def _scenarios(value: Any) -> Tuple[Scenario, ...]:
     if not isinstance(value, list) or not value:
         raise SpecError("scenarios", "a sweep needs at least one [[scenarios]] entry")
-    return tuple(_scenario(_table(v, f"scenarios[{i}]"), f"scenarios[{i}]")
+    return tuple(_scenario(table(v, f"scenarios[{i}]"), f"scenarios[{i}]")
                  for i, v in enumerate(value))
 
 
 def _scenario(t: Mapping[str, Any], field: str) -> Scenario:
-    _only(t, SCENARIO_KEYS, field, "key or plant option")
+    only(t, SCENARIO_KEYS, field, "key or plant option")
     if "scenario" not in t:
         raise SpecError(f"{field}.scenario", f"needed ({', '.join(SCENARIOS)})")
     name = t["scenario"]
@@ -221,21 +161,21 @@ def _scenario(t: Mapping[str, Any], field: str) -> Scenario:
     allowed = SCENARIO_METHODS[name]
     if "methods" not in t:
         raise SpecError(f"{field}.methods", f"needed, some of {', '.join(allowed)}")
-    methods = _strings(t["methods"], f"{field}.methods")
+    methods = strings(t["methods"], f"{field}.methods")
     if not methods:
         raise SpecError(f"{field}.methods", f"at least one of {', '.join(allowed)}")
     for i, m in enumerate(methods):
         if m not in allowed:
             raise SpecError(f"{field}.methods[{i}]",
                             f"unknown method {m!r} of {name} ({', '.join(allowed)})")
-    realistic = _boolean(t.get("realistic", False), f"{field}.realistic")
-    thruster = _boolean(t.get("thruster", False), f"{field}.thruster")
+    realistic = boolean(t.get("realistic", False), f"{field}.realistic")
+    thruster = boolean(t.get("thruster", False), f"{field}.thruster")
     payload = number(t.get("payload", 0.0), f"{field}.payload")
     if payload < 0.0:
         raise SpecError(f"{field}.payload", f"a mass >= 0 kg, got {payload:g}")
-    in_model = _boolean(t.get("payload_in_model", False), f"{field}.payload_in_model")
+    in_model = boolean(t.get("payload_in_model", False), f"{field}.payload_in_model")
     if "claims" in t:
-        claims = _strings(t["claims"], f"{field}.claims")
+        claims = strings(t["claims"], f"{field}.claims")
         for i, c in enumerate(claims):
             _applicable(c, name, methods, thruster, f"{field}.claims[{i}]")
     else:
@@ -270,122 +210,10 @@ def _metrics(value: Any, scenarios: Tuple[Scenario, ...]) -> Tuple[str, ...]:
     if value is None:
         return tuple(dict.fromkeys(known))
     out: List[str] = []
-    for i, m in enumerate(_strings(value, "sweep.metrics")):
+    for i, m in enumerate(strings(value, "sweep.metrics")):
         expanded = [k for k in known if k == m or k.startswith(m + ".")]
         if not expanded:
             raise SpecError(f"sweep.metrics[{i}]", f"unknown metric {m!r} of "
                                                    f"{' and '.join(present)} (docs/sweeps.md)")
         out += [k for k in expanded if k not in out]
     return tuple(out)
-
-
-def _parameters(table: Mapping[str, Any], catalog: Catalog):
-    _only(table, FMUS, "parameters", "FMU")
-    raw: List[Tuple[Parameter, Variable, str]] = []
-    for fmu in FMUS:
-        group = _table(table.get(fmu, {}), f"parameters.{fmu}")
-        for var, value in group.items():
-            field = f"parameters.{fmu}.{var}"
-            v = _variable(fmu, var, field, catalog)
-            raw.append((_parameter(f"{fmu}.{var}", v, value, field), v, field))
-    by_name = {p.name: (p, v, f) for p, v, f in raw}
-    out = []
-    for p, v, field in raw:
-        if isinstance(p, Derived):
-            p = _resolve(p, v, field, by_name, catalog)
-        out.append(p)
-    integer = tuple(p.name for p, v, _ in raw if v.is_integer)
-    return tuple(out), integer
-
-
-def _variable(fmu: str, var: str, field: str, catalog: Catalog) -> Variable:
-    v = catalog.of(fmu).get(var)
-    if v is None:
-        raise SpecError(field, f"the {fmu} FMU has no variable {var!r}")
-    if v.causality != "parameter":
-        raise SpecError(field, f"{fmu}.{var} is an {v.causality}, not a parameter")
-    if f"{fmu}.{var}" in RESERVED:
-        raise SpecError(field, f"{fmu}.{var} is not swept: {RESERVED[f'{fmu}.{var}']}")
-    return v
-
-
-def _value(x: Any, v: Variable, field: str) -> Union[int, float]:
-    if v.is_integer:
-        if isinstance(x, bool) or not isinstance(x, int):
-            raise SpecError(field, f"{v.name} is an {v.type}: an integer, got {x!r}")
-        value: Union[int, float] = x
-    else:
-        value = number(x, field)
-    _within(value, value, v, field)
-    return value
-
-
-def _within(low: float, high: float, v: Variable, field: str) -> None:
-    if low < v.min or high > v.max:
-        span = f"{low:g}" if low == high else f"[{low:g}, {high:g}]"
-        raise SpecError(field, f"{span} is outside {v.name}'s declared range {v.bounds_text()}")
-
-
-def _parameter(name: str, v: Variable, value: Any, field: str) -> Parameter:
-    if not isinstance(value, dict):
-        return Fixed(name, _value(value, v, field))
-    if "dist" in value:
-        if v.is_integer:
-            raise SpecError(f"{field}.dist", f"{name} is an {v.type}: fix it or put it on a grid")
-        dist = parse_distribution(value, field)
-        low, high = dist.support()
-        if low < v.min or high > v.max:
-            if isinstance(dist, (Normal, LogNormal)):
-                if dist.truncate is None:
-                    raise SpecError(f"{field}.truncate", f"{value['dist']} reaches beyond "
-                                    f"{name}'s declared range {v.bounds_text()}: truncate it")
-                _within(low, high, v, f"{field}.truncate")
-            _within(low, high, v, f"{field}.{'low' if low < v.min else 'high'}")
-        return Drawn(name, dist)
-    if "grid" in value:
-        _only(value, ("grid",), field)
-        g = value["grid"]
-        if not isinstance(g, list) or not g:
-            raise SpecError(f"{field}.grid", f"a non-empty list of values, got {g!r}")
-        values = tuple(_value(x, v, f"{field}.grid[{i}]") for i, x in enumerate(g))
-        for i, x in enumerate(values):
-            if x in values[:i]:
-                raise SpecError(f"{field}.grid[{i}]", f"{x!r} is on the grid twice")
-        return Grid(name, values)
-    if "follows" in value:
-        _only(value, ("follows", "scale", "offset"), field)
-        if v.is_integer:
-            raise SpecError(f"{field}.follows", f"{name} is an {v.type}: only Real parameters follow")
-        src = value["follows"]
-        if not isinstance(src, str):
-            raise SpecError(f"{field}.follows", f"a parameter's name, got {src!r}")
-        scale = number(value["scale"], f"{field}.scale") if "scale" in value else math.nan
-        offset = number(value.get("offset", 0.0), f"{field}.offset")
-        return Derived(name, src, scale, offset)
-    raise SpecError(field, "a number, { grid = [...] }, { dist = ... } or { follows = ... }")
-
-
-def _resolve(p: Derived, v: Variable, field: str, by_name, catalog: Catalog) -> Derived:
-    """The tie checked against its source: scale defaulted to the two defaults' ratio, the
-    range it gives within the derived variable's declared one."""
-    if p.source not in by_name:
-        raise SpecError(f"{field}.follows", f"{p.source!r} is not a parameter of this spec")
-    src, sv, _ = by_name[p.source]
-    if isinstance(src, Derived):
-        raise SpecError(f"{field}.follows", f"{p.source} follows a parameter itself: "
-                                            "follow a fixed, grid or drawn one")
-    scale = p.scale
-    if math.isnan(scale):
-        if not sv.start or v.start is None:
-            raise SpecError(f"{field}.scale", f"needed: {p.source}'s default is "
-                                              f"{sv.start}, no ratio of the defaults")
-        scale = v.start / sv.start
-    if isinstance(src, Fixed):
-        lo = hi = float(src.value)
-    elif isinstance(src, Grid):
-        lo, hi = float(min(src.values)), float(max(src.values))
-    else:
-        lo, hi = src.dist.support()
-    ends = [p.offset] if scale == 0.0 else [scale * lo + p.offset, scale * hi + p.offset]
-    _within(min(ends), max(ends), v, field)
-    return Derived(p.name, p.source, scale, p.offset)
