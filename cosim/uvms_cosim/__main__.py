@@ -111,7 +111,7 @@ def main(argv=None) -> int:
                           sc.Plant(realistic=args.realistic, thruster=args.thruster,
                                    payload=args.payload))
         cdef, pdef = paper.start_values(args.controller), paper.start_values(args.plant)
-        system = sc.with_step(paper.system(case, cdef, pdef), args.step)
+        system = paper.system(case, cdef, pdef, h=args.step)
         result = master.run(args.controller, args.plant, system)
         result.write_csv(args.csv)
         print(json.dumps(paper.figures_of(case, result, cdef), indent=1))

@@ -70,9 +70,12 @@ def robustness_cases() -> List[Case]:
             for m in methods]
 
 
-def system(case: Case, cdef: Dict[str, float], pdef: Dict[str, float]) -> master.System:
+def system(case: Case, cdef: Dict[str, float], pdef: Dict[str, float],
+           h: float = 1e-3) -> master.System:
+    """The case's system at the communication step `h` (the realistic plant's servo lead
+    includes one step of delay, so the step is given here, not changed afterwards)."""
     build = sc.section_iv if case.scenario == "section_iv" else sc.pitch_experiment
-    return build(case.method, case.plant, cdef, pdef)
+    return build(case.method, case.plant, cdef, pdef, h=h)
 
 
 def figures_of(case: Case, result: master.Result, cdef: Dict[str, float]) -> dict:

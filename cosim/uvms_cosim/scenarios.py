@@ -19,7 +19,7 @@ the floater's mass, buoyancy and damping scaled off the controller's model.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Dict, Optional
 
 from .master import System
@@ -205,6 +205,3 @@ def pitch_experiment(method: str, plant: Plant, controller_defaults: Dict[str, f
     pl = {**plant_parameters(plant, plant_defaults), **_plant_start(q0)}
     return System(controller=ctl, plant=pl, inputs=inputs, t_end=t_end, h=h)
 
-
-def with_step(system: System, h: float) -> System:
-    return replace(system, h=h)
