@@ -651,19 +651,7 @@ impl Config {
         let c = &self.controller;
         non_negative("controller.kappa", c.kappa)?;
         non_negative("controller.w_zmp", c.w_zmp)?;
-        if c.w_limit.len() != self.links.len() {
-            return Err(ConfigError::invalid(
-                "controller.w_limit",
-                format!(
-                    "needs one weight per link ({}), got {}",
-                    self.links.len(),
-                    c.w_limit.len()
-                ),
-            ));
-        }
-        for (i, w) in c.w_limit.iter().enumerate() {
-            non_negative(&format!("controller.w_limit[{i}]"), *w)?;
-        }
+        per_link_non_negative("controller.w_limit", "weight", &c.w_limit, self.links.len())?;
         finite("controller.delta_x", c.delta_x)?;
         non_negative("controller.k_task", c.k_task)?;
         positive("controller.task_accel", c.task_accel)?;
@@ -677,19 +665,12 @@ impl Config {
                 format!("must be at most 1, got {}", c.braking_share),
             ));
         }
-        if c.servo_lead.len() != self.links.len() {
-            return Err(ConfigError::invalid(
-                "controller.servo_lead",
-                format!(
-                    "needs one lead per link ({}), got {}",
-                    self.links.len(),
-                    c.servo_lead.len()
-                ),
-            ));
-        }
-        for (i, lead) in c.servo_lead.iter().enumerate() {
-            non_negative(&format!("controller.servo_lead[{i}]"), *lead)?;
-        }
+        per_link_non_negative(
+            "controller.servo_lead",
+            "lead",
+            &c.servo_lead,
+            self.links.len(),
+        )?;
         let e = &self.pitch_estimator;
         positive("pitch_estimator.crossover", e.crossover)?;
         non_negative("pitch_estimator.bias_gain", e.bias_gain)?;
@@ -886,6 +867,25 @@ fn positive(field: &str, v: f64) -> Result<(), ConfigError> {
             format!("must be positive, got {v}"),
         ))
     }
+}
+
+/// One value per link (`n` of them), none negative; the error names the field or the element.
+fn per_link_non_negative(
+    field: &str,
+    what: &str,
+    values: &[f64],
+    n: usize,
+) -> Result<(), ConfigError> {
+    if values.len() != n {
+        return Err(ConfigError::invalid(
+            field,
+            format!("needs one {what} per link ({n}), got {}", values.len()),
+        ));
+    }
+    for (i, v) in values.iter().enumerate() {
+        non_negative(&format!("{field}[{i}]"), *v)?;
+    }
+    Ok(())
 }
 
 fn non_negative(field: &str, v: f64) -> Result<(), ConfigError> {

@@ -195,34 +195,6 @@ mod tests {
     }
 
     #[test]
-    fn the_estimate_moves_little_from_step_to_step() {
-        // The MTi's noise at 1 kHz: the step-to-step change of the estimate is a small share
-        // of the raw pitch's (sqrt(2) s_p) and of the integrated raw rate's (h s_r).
-        let c = on();
-        let (h, s_p, s_r) = (1e-3, 8.7e-4, 5.6e-3);
-        let mut e = PitchEstimator::new(c);
-        e.initialize(0.0, 0.0);
-        let mut rng = 0x2545_F491_4F6C_DD1Du64;
-        let uniform_std = 1.0 / 3f64.sqrt();
-        let (mut prev, mut sum2, mut n) = (0.0, 0.0, 0);
-        for k in 0..200_000 {
-            let (p, _) = e.update(
-                s_p * noise(&mut rng) / uniform_std,
-                s_r * noise(&mut rng) / uniform_std,
-                h,
-            );
-            if k > 20_000 {
-                sum2 += (p - prev) * (p - prev);
-                n += 1;
-            }
-            prev = p;
-        }
-        let step = (sum2 / n as f64).sqrt();
-        assert!(step < h * s_r / 2.0, "step-to-step {step}");
-        assert!(step < s_p / 100.0, "step-to-step {step}");
-    }
-
-    #[test]
     fn a_constant_gyro_bias_is_removed() {
         let mut e = PitchEstimator::new(on());
         let bias = 0.01;
@@ -248,37 +220,60 @@ mod tests {
         assert!((e.state().pitch + 0.2 - expected).abs() < 1e-9);
     }
 
+    /// The MTi's noise at 1 kHz: pitch std per sample and rate std per sample.
+    const H: f64 = 1e-3;
+    const PITCH_NOISE: f64 = 8.7e-4;
+    const RATE_NOISE: f64 = 5.6e-3;
+
+    /// The estimates of `n` steps of pure noise (after 20 000 steps to settle).
+    fn estimates_of_noise(seed: u64, n: usize) -> Vec<f64> {
+        let mut e = PitchEstimator::new(on());
+        e.initialize(0.0, 0.0);
+        let mut rng = seed;
+        let unit = 3f64.sqrt(); // a uniform in [-1, 1] has std 1/sqrt(3)
+        (0..n + 20_000)
+            .map(|_| {
+                let p = PITCH_NOISE * noise(&mut rng) * unit;
+                let r = RATE_NOISE * noise(&mut rng) * unit;
+                e.update(p, r, H).0
+            })
+            .skip(20_000)
+            .collect()
+    }
+
+    fn rms(values: impl Iterator<Item = f64>) -> f64 {
+        let (sum2, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v * v, n + 1));
+        (sum2 / n as f64).sqrt()
+    }
+
     #[test]
     fn noise_is_reduced_by_the_theory_of_the_filter() {
         // White pitch noise of std s_p per sample: the first-order low-pass at k_p passes
         // s_p^2 k_p h / 2 of its variance. White rate noise s_r integrated through the high-pass
         // adds s_r^2 h / (2 k_p). The measured std must be within 20 % of that sum.
-        let c = on();
-        let (h, s_p, s_r) = (1e-3, 8.7e-4, 5.6e-3);
-        let mut e = PitchEstimator::new(c);
-        e.initialize(0.0, 0.0);
-        let mut rng = 0x9E37_79B9_7F4A_7C15u64;
-        let uniform_std = 1.0 / 3f64.sqrt();
-        let (mut sum2, mut n) = (0.0, 0);
-        for k in 0..400_000 {
-            let (p, _) = e.update(
-                s_p * noise(&mut rng) / uniform_std,
-                s_r * noise(&mut rng) / uniform_std,
-                h,
-            );
-            if k > 20_000 {
-                sum2 += p * p;
-                n += 1;
-            }
-        }
-        let std = (sum2 / n as f64).sqrt();
-        let kp = c.crossover;
-        let theory = (s_p * s_p * kp * h / 2.0 + s_r * s_r * h / (2.0 * kp)).sqrt();
+        let std = rms(estimates_of_noise(0x9E37_79B9_7F4A_7C15, 380_000).into_iter());
+        let kp = on().crossover;
+        let theory = (PITCH_NOISE * PITCH_NOISE * kp * H / 2.0
+            + RATE_NOISE * RATE_NOISE * H / (2.0 * kp))
+            .sqrt();
         assert!(
             (std / theory - 1.0).abs() < 0.2,
             "std {std}, theory {theory}"
         );
-        assert!(std < s_p / 5.0, "std {std} against the raw {s_p}");
+        assert!(
+            std < PITCH_NOISE / 5.0,
+            "std {std} against the raw {PITCH_NOISE}"
+        );
+    }
+
+    #[test]
+    fn the_estimate_moves_little_from_step_to_step() {
+        // The step-to-step change of the estimate is a small share of the raw pitch's
+        // (sqrt(2) s_p) and of the integrated raw rate's (h s_r).
+        let p = estimates_of_noise(0x2545_F491_4F6C_DD1D, 180_000);
+        let step = rms(p.windows(2).map(|w| w[1] - w[0]));
+        assert!(step < H * RATE_NOISE / 2.0, "step-to-step {step}");
+        assert!(step < PITCH_NOISE / 100.0, "step-to-step {step}");
     }
 
     #[test]
