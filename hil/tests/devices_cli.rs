@@ -286,14 +286,7 @@ fn a_short_run_against_the_fakes() {
         "{e}"
     );
     assert!(e.contains("stop: torque off"), "{e}");
-    assert!(rig2
-        .bus
-        .state
-        .lock()
-        .unwrap()
-        .servos
-        .iter()
-        .all(|s| s.table[64] == 0));
+    assert!(rig2.bus.every_servo(|s| s.table[64] == 0));
 }
 
 #[test]

@@ -418,14 +418,7 @@ fn a_tripped_bus_watchdog_is_cleared_and_the_watchdog_armed_after_torque_enable(
         .position(|e| matches!(e, Event::Write { addr: 98, data, .. } if data[..] == [5]))
         .expect("Bus Watchdog = 5 (100 ms)");
     assert!(on < armed, "armed after Torque Enable: {log:?}");
-    assert!(rig
-        .bus
-        .state
-        .lock()
-        .unwrap()
-        .servos
-        .iter()
-        .all(|s| s.table[98] == 5));
+    assert!(rig.bus.every_servo(|s| s.table[98] == 5));
     // a watchdog found expired in a cycle is a fault naming the servo
     rig.bus.state.lock().unwrap().servo(3).table[98] = 0xFF;
     let (_, f) = cycle_until_fault(&mut tb, 20);
@@ -534,14 +527,7 @@ fn an_enable_that_fails_switches_the_torque_off_again() {
         f.starts_with("servo 3 (id 3): Write of Torque Enable (64) = [1]: result fail"),
         "{f}"
     );
-    assert!(rig
-        .bus
-        .state
-        .lock()
-        .unwrap()
-        .servos
-        .iter()
-        .all(|s| s.table[64] == 0));
+    assert!(rig.bus.every_servo(|s| s.table[64] == 0));
 }
 
 /// A reply that comes after the timeout is dropped at the next group read (the drain before

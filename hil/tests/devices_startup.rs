@@ -172,14 +172,7 @@ fn start_up_then_cycles(read: &'static str) {
         "one Sync Write and three Writes: {:?}",
         &log[n1 + 40..]
     );
-    assert!(rig
-        .bus
-        .state
-        .lock()
-        .unwrap()
-        .servos
-        .iter()
-        .all(|s| s.table[64] == 0));
+    assert!(rig.bus.every_servo(|s| s.table[64] == 0));
 }
 
 #[test]
@@ -227,12 +220,7 @@ fn hold_resends_the_last_goals_then_the_torque_goes_off() {
     assert_eq!(log[n..].iter().filter(|e| e.is_goal_write()).count(), 1);
     assert!(rig
         .bus
-        .state
-        .lock()
-        .unwrap()
-        .servos
-        .iter()
-        .all(|s| s.table[64] == 0 && s.table[98] == 0));
+        .every_servo(|s| s.table[64] == 0 && s.table[98] == 0));
 }
 
 #[test]
@@ -416,12 +404,5 @@ fn status_return_level_1_writes_are_read_back() {
             len: 1
         }));
     }
-    assert!(rig
-        .bus
-        .state
-        .lock()
-        .unwrap()
-        .servos
-        .iter()
-        .all(|s| s.table[64] == 1 && s.table[9] == 0));
+    assert!(rig.bus.every_servo(|s| s.table[64] == 1 && s.table[9] == 0));
 }

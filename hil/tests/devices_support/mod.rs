@@ -363,30 +363,32 @@ impl BusState {
     }
 }
 
-/// A fake Dynamixel bus on a pty, answering in its own thread.
-pub struct FakeBus {
+/// A fake device on a pty: its state shared with the test, and the thread that plays it,
+/// stopped and joined when the fake is dropped.
+pub struct Fake<S> {
     /// The pty.
     pub pty: Arc<Pty>,
     /// The shared state.
-    pub state: Arc<Mutex<BusState>>,
+    pub state: Arc<Mutex<S>>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
 }
 
-impl FakeBus {
-    /// Servos `ids`, all at `ticks`.
-    pub fn start(ids: &[u8], ticks: i32) -> FakeBus {
+impl<S: Send + 'static> Fake<S> {
+    /// Starts `play` in its own thread on a new pty, with `state`; `play` returns once the
+    /// flag it is given is set.
+    pub fn spawn(
+        state: S,
+        play: impl FnOnce(&Pty, &Mutex<S>, &AtomicBool) + Send + 'static,
+    ) -> Fake<S> {
         let pty = Arc::new(Pty::open());
-        let state = Arc::new(Mutex::new(BusState {
-            servos: ids.iter().map(|&id| FakeServo::new(id, ticks)).collect(),
-            ..BusState::default()
-        }));
+        let state = Arc::new(Mutex::new(state));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
             let (pty, state, stop) = (pty.clone(), state.clone(), stop.clone());
-            std::thread::spawn(move || bus_thread(&pty, &state, &stop))
+            std::thread::spawn(move || play(&pty, &state, &stop))
         };
-        FakeBus {
+        Fake {
             pty,
             state,
             stop,
@@ -397,6 +399,34 @@ impl FakeBus {
     /// The slave's path.
     pub fn path(&self) -> &Path {
         &self.pty.path
+    }
+}
+
+impl<S> Drop for Fake<S> {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A fake Dynamixel bus on a pty, answering in its own thread.
+pub type FakeBus = Fake<BusState>;
+
+impl FakeBus {
+    /// Servos `ids`, all at `ticks`.
+    pub fn start(ids: &[u8], ticks: i32) -> FakeBus {
+        let state = BusState {
+            servos: ids.iter().map(|&id| FakeServo::new(id, ticks)).collect(),
+            ..BusState::default()
+        };
+        Fake::spawn(state, bus_thread)
+    }
+
+    /// Whether every servo's control table satisfies `f`.
+    pub fn every_servo(&self, f: impl Fn(&FakeServo) -> bool) -> bool {
+        self.state.lock().unwrap().servos.iter().all(f)
     }
 
     /// A copy of the packets received so far, after `settle` for those in flight.
@@ -418,15 +448,6 @@ impl FakeBus {
             })
             .flatten()
             .collect()
-    }
-}
-
-impl Drop for FakeBus {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }
 
@@ -635,20 +656,12 @@ pub struct ImuState {
 }
 
 /// A fake Xsens MTi on a pty, streaming every `period` in its own thread.
-pub struct FakeImu {
-    /// The pty.
-    pub pty: Arc<Pty>,
-    /// The shared state.
-    pub state: Arc<Mutex<ImuState>>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
+pub type FakeImu = Fake<ImuState>;
 
 impl FakeImu {
     /// Streaming at once, every `period`.
     pub fn start(period: Duration) -> FakeImu {
-        let pty = Arc::new(Pty::open());
-        let state = Arc::new(Mutex::new(ImuState {
+        let state = ImuState {
             measuring: true,
             stalled: false,
             pitch: 0.05,
@@ -656,32 +669,67 @@ impl FakeImu {
             config: Vec::new(),
             received: Vec::new(),
             sent: 0,
-        }));
-        let stop = Arc::new(AtomicBool::new(false));
-        let thread = {
-            let (pty, state, stop) = (pty.clone(), state.clone(), stop.clone());
-            std::thread::spawn(move || imu_thread(&pty, &state, &stop, period))
         };
-        FakeImu {
-            pty,
-            state,
-            stop,
-            thread: Some(thread),
-        }
-    }
-
-    /// The slave's path.
-    pub fn path(&self) -> &Path {
-        &self.pty.path
+        Fake::spawn(state, move |pty, state, stop| {
+            imu_thread(pty, state, stop, period)
+        })
     }
 }
 
-impl Drop for FakeImu {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
+/// What a fake IMU's state records of the configuration messages it is sent: every message id
+/// received, whether it is measuring (streaming), the output configuration received.
+pub trait ImuCommands {
+    /// The three, to update.
+    fn commands(&mut self) -> (&mut Vec<u8>, &mut bool, &mut Vec<(u16, u16)>);
+}
+
+impl ImuCommands for ImuState {
+    fn commands(&mut self) -> (&mut Vec<u8>, &mut bool, &mut Vec<(u16, u16)>) {
+        (&mut self.received, &mut self.measuring, &mut self.config)
+    }
+}
+
+/// Reads what is waiting on `fd` and answers GoToConfig, SetOutputConfiguration and
+/// GoToMeasurement as an MTi does, recording them in `state`.
+pub fn answer_imu_commands<S: ImuCommands>(
+    fd: RawFd,
+    dec: &mut Decoder,
+    buf: &mut [u8],
+    state: &Mutex<S>,
+) {
+    let n = read_fd(fd, buf);
+    let mut replies: Vec<FrameBuf> = Vec::new();
+    dec.feed(&buf[..n], |f| {
+        let mut st = state.lock().unwrap();
+        let (received, measuring, config) = st.commands();
+        received.push(f.mid);
+        match f.mid {
+            mid::GO_TO_CONFIG => {
+                *measuring = false;
+                replies.push(messages::ack(mid::GO_TO_CONFIG));
+            }
+            mid::SET_OUTPUT_CONFIGURATION if !f.payload.is_empty() => {
+                *config = f
+                    .payload
+                    .chunks_exact(4)
+                    .map(|c| {
+                        (
+                            u16::from_be_bytes([c[0], c[1]]),
+                            u16::from_be_bytes([c[2], c[3]]),
+                        )
+                    })
+                    .collect();
+                replies.push(FrameBuf::new(mid::OUTPUT_CONFIGURATION, f.payload).unwrap());
+            }
+            mid::GO_TO_MEASUREMENT => {
+                *measuring = true;
+                replies.push(messages::ack(mid::GO_TO_MEASUREMENT));
+            }
+            _ => {}
         }
+    });
+    for r in &replies {
+        write_fd(fd, r.as_bytes());
     }
 }
 
@@ -693,39 +741,7 @@ fn imu_thread(pty: &Pty, state: &Mutex<ImuState>, stop: &AtomicBool, period: Dur
     let mut counter: u16 = 0;
     while !stop.load(Ordering::Relaxed) {
         if wait_readable(fd, 1) {
-            let n = read_fd(fd, &mut buf);
-            let mut replies: Vec<FrameBuf> = Vec::new();
-            dec.feed(&buf[..n], |f| {
-                let mut st = state.lock().unwrap();
-                st.received.push(f.mid);
-                match f.mid {
-                    mid::GO_TO_CONFIG => {
-                        st.measuring = false;
-                        replies.push(messages::ack(mid::GO_TO_CONFIG));
-                    }
-                    mid::SET_OUTPUT_CONFIGURATION if !f.payload.is_empty() => {
-                        st.config = f
-                            .payload
-                            .chunks_exact(4)
-                            .map(|c| {
-                                (
-                                    u16::from_be_bytes([c[0], c[1]]),
-                                    u16::from_be_bytes([c[2], c[3]]),
-                                )
-                            })
-                            .collect();
-                        replies.push(FrameBuf::new(mid::OUTPUT_CONFIGURATION, f.payload).unwrap());
-                    }
-                    mid::GO_TO_MEASUREMENT => {
-                        st.measuring = true;
-                        replies.push(messages::ack(mid::GO_TO_MEASUREMENT));
-                    }
-                    _ => {}
-                }
-            });
-            for r in &replies {
-                write_fd(fd, r.as_bytes());
-            }
+            answer_imu_commands(fd, &mut dec, &mut buf, state);
         }
         if Instant::now() >= next {
             next += period;

@@ -7,20 +7,17 @@
 #![allow(dead_code)]
 
 use std::collections::VecDeque;
-use std::os::fd::{AsRawFd, RawFd};
-use std::path::Path;
+use std::os::fd::AsRawFd;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
-use std::thread::JoinHandle;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use uvms_hil::xsens::frame::FrameBuf;
-use uvms_hil::xsens::messages::{self, mid};
 use uvms_hil::xsens::mtdata2::{status, xdi, MtData2Writer};
 use uvms_hil::xsens::Decoder;
 
 pub use crate::devices_support::Pty;
-use crate::devices_support::{read_fd, wait_readable, write_fd};
+use crate::devices_support::{answer_imu_commands, wait_readable, write_fd, Fake, ImuCommands};
 
 /// One sample the fake made.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -99,20 +96,12 @@ pub const FIRST_COUNTER: u16 = u16::MAX - 5;
 pub const FIRST_SAMPLE_TIME: u32 = u32::MAX - 3_000;
 
 /// A fake MTi on a pty, making a sample every `period` in its own thread.
-pub struct FakeImu {
-    /// The pty.
-    pub pty: Arc<Pty>,
-    /// The shared state.
-    pub state: Arc<Mutex<ImuState>>,
-    stop: Arc<AtomicBool>,
-    thread: Option<JoinHandle<()>>,
-}
+pub type FakeImu = Fake<ImuState>;
 
 impl FakeImu {
     /// Streaming at once, every `period`, every stamp sent, the filter valid.
     pub fn start(period: Duration) -> FakeImu {
-        let pty = Arc::new(Pty::open());
-        let state = Arc::new(Mutex::new(ImuState {
+        let state = ImuState {
             measuring: true,
             send_sample_time: true,
             send_status: true,
@@ -126,23 +115,10 @@ impl FakeImu {
             received: Vec::new(),
             made: Vec::new(),
             written: Vec::new(),
-        }));
-        let stop = Arc::new(AtomicBool::new(false));
-        let thread = {
-            let (pty, state, stop) = (pty.clone(), state.clone(), stop.clone());
-            std::thread::spawn(move || imu_thread(&pty, &state, &stop, period))
         };
-        FakeImu {
-            pty,
-            state,
-            stop,
-            thread: Some(thread),
-        }
-    }
-
-    /// The slave's path.
-    pub fn path(&self) -> &Path {
-        &self.pty.path
+        Fake::spawn(state, move |pty, state, stop| {
+            imu_thread(pty, state, stop, period)
+        })
     }
 
     /// Changes the state.
@@ -153,15 +129,6 @@ impl FakeImu {
     /// A look at the state.
     pub fn get<T>(&self, f: impl FnOnce(&ImuState) -> T) -> T {
         f(&self.state.lock().unwrap())
-    }
-}
-
-impl Drop for FakeImu {
-    fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
     }
 }
 
@@ -187,39 +154,9 @@ fn packet(m: &Made, st: &ImuState) -> FrameBuf {
     w.frame().unwrap()
 }
 
-fn answer(fd: RawFd, dec: &mut Decoder, buf: &mut [u8], state: &Mutex<ImuState>) {
-    let n = read_fd(fd, buf);
-    let mut replies: Vec<FrameBuf> = Vec::new();
-    dec.feed(&buf[..n], |f| {
-        let mut st = state.lock().unwrap();
-        st.received.push(f.mid);
-        match f.mid {
-            mid::GO_TO_CONFIG => {
-                st.measuring = false;
-                replies.push(messages::ack(mid::GO_TO_CONFIG));
-            }
-            mid::SET_OUTPUT_CONFIGURATION if !f.payload.is_empty() => {
-                st.config = f
-                    .payload
-                    .chunks_exact(4)
-                    .map(|c| {
-                        (
-                            u16::from_be_bytes([c[0], c[1]]),
-                            u16::from_be_bytes([c[2], c[3]]),
-                        )
-                    })
-                    .collect();
-                replies.push(FrameBuf::new(mid::OUTPUT_CONFIGURATION, f.payload).unwrap());
-            }
-            mid::GO_TO_MEASUREMENT => {
-                st.measuring = true;
-                replies.push(messages::ack(mid::GO_TO_MEASUREMENT));
-            }
-            _ => {}
-        }
-    });
-    for r in &replies {
-        write_fd(fd, r.as_bytes());
+impl ImuCommands for ImuState {
+    fn commands(&mut self) -> (&mut Vec<u8>, &mut bool, &mut Vec<(u16, u16)>) {
+        (&mut self.received, &mut self.measuring, &mut self.config)
     }
 }
 
@@ -237,7 +174,7 @@ fn imu_thread(pty: &Pty, state: &Mutex<ImuState>, stop: &AtomicBool, period: Dur
     let mut next_paced = t0;
     while !stop.load(Ordering::Relaxed) {
         if wait_readable(fd, 1) {
-            answer(fd, &mut dec, &mut buf, state);
+            answer_imu_commands(fd, &mut dec, &mut buf, state);
         }
         let now = Instant::now();
         let mut st = state.lock().unwrap();
