@@ -290,7 +290,8 @@ pub struct ControllerState<const N: usize> {
     pub external_ref_vel: [f64; 2],
     /// Whether `external_ref` holds a sample yet.
     pub external_ref_valid: bool,
-    /// The pitch estimator's state.
+    /// The pitch estimator's state (kept by the estimator while it runs; [`Controller::state`]
+    /// copies it in).
     pub estimator: EstimatorState,
     /// The outputs of the last step.
     pub outputs: Outputs<N>,
@@ -638,7 +639,6 @@ impl<const N: usize> Controller<N> {
         self.estimator
             .initialize(inputs.pitch_meas, inputs.pitch_rate_meas);
         self.state = ControllerState::default();
-        self.state.estimator = self.estimator.state();
         self.state.time = t0;
         for i in 0..N {
             self.state.q_cmd[i] =
@@ -741,7 +741,6 @@ impl<const N: usize> Controller<N> {
         let (pitch, rate) = self
             .estimator
             .update(inputs.pitch_meas, inputs.pitch_rate_meas, h);
-        self.state.estimator = self.estimator.state();
         Inputs {
             pitch_meas: pitch,
             pitch_rate_meas: rate,
